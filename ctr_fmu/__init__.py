@@ -1,8 +1,10 @@
 """ctr-fmu: sliding-tube Geometric Variable-Strain model of two-tube concentric tube robots."""
 
 from .description import load_robot
+from .equilibrium import Equilibrium
 from .errors import InvalidInputError
+from .forward import forward
 from .robot import Discretisation, Precurvature, Robot, Tube
 
-__all__ = ["load_robot", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
+__all__ = ["load_robot", "forward", "Equilibrium", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
 __version__ = "0.1.0"

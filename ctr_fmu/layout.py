@@ -37,8 +37,8 @@ IP_SIZE = 16
 FP_L1, FP_L2, FP_GJ1, FP_EI1, FP_GJ2, FP_EI2, FP_MU1, FP_MU2 = range(8)
 FP_C = 8  # 6 block centres
 FP_S = 14  # 6 block scales
-FP_PC = 20  # per tube: straight_length, plane_angle, 8 coefficients
-PC_STRIDE = 10
+FP_PC = 20  # per tube: straight_length, cos and sin of the plane angle, 8 coefficients
+PC_STRIDE = 11
 FP_SIZE = FP_PC + 2 * PC_STRIDE
 
 MIN_SCALE = 5e-3  # m: floor of a block's half-width when its nominal section is (nearly) empty
@@ -93,8 +93,9 @@ def model_arrays(robot: Robot) -> ModelArrays:
         base = FP_PC + PC_STRIDE * j
         pc = tube.precurvature
         fp[base] = pc.straight_length
-        fp[base + 1] = pc.plane_angle
-        fp[base + 2:base + 2 + len(pc.coefficients)] = pc.coefficients
+        fp[base + 1] = np.cos(pc.plane_angle)
+        fp[base + 2] = np.sin(pc.plane_angle)
+        fp[base + 3:base + 3 + len(pc.coefficients)] = pc.coefficients
     return ModelArrays(ip=ip, fp=fp, nq=int(off), block_slices=tuple(slices))
 
 
@@ -110,7 +111,7 @@ def precurvature(fp, tube, X):
     dk = 0.0 * s
     for i in range(7, -1, -1):
         dk = dk * s + k
-        k = k * s + fp[base + 2 + i]
-    ca = np.cos(fp[base + 1])
-    sa = np.sin(fp[base + 1])
+        k = k * s + fp[base + 3 + i]
+    ca = fp[base + 1]
+    sa = fp[base + 2]
     return -sa * k, ca * k, -sa * dk, ca * dk

@@ -24,7 +24,7 @@ import numpy as np
 from ._jit import njit
 from .elastic import elastic_force
 from .errors import InvalidInputError
-from .kinematics import kinematics
+from .kinematics import forward_kinematics, generalised_force, tip_jacobian, trajectory_width
 from .layout import IP_N, ModelArrays, model_arrays
 from .robot import MAX_BASIS_ORDER, Robot
 
@@ -32,44 +32,56 @@ FRAMES = ("local", "spatial")
 VARIANTS = ("energy", "projection")
 _CS_STEP = 1e-30
 _MMAX = MAX_BASIS_ORDER + 2
+TRAJ_WIDTH = trajectory_width()
 
 
 @njit
-def evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, g_tip, J_tip, frames):
-    """Fill ``R`` (n + 4), ``g_tip`` (4x4), ``J_tip`` (6 x nq), ``frames``; return the elastic energy."""
+def evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj):
+    """Fill ``R`` (n + 4) and the node ``frames``; return ``(E, theta_b4, theta3'(b4))``.
+
+    ``traj`` is the per-step record of :func:`~ctr_fmu.kinematics.forward_kinematics`.
+    """
     nq = q.shape[0]
     z = 0.0 * q[0]
     work = np.zeros((4, _MMAX)) + z
     work2 = np.zeros((4, _MMAX)) + z
     dth = np.zeros(nq) + z
-    Qg = np.zeros(nq) + z
+    Q = np.zeros(nq) + z
     E = elastic_force(q, ip, fp, variant_energy, R, work, work2, dth)
-    kinematics(q, ip, fp, grav, g_tip, J_tip, Qg, frames, work, work2, dth)
-    fb = np.zeros(3) + z
+    theta_b4, t3_b4 = forward_kinematics(q, ip, fp, frames, traj, work)
+    nf = frames.shape[0]
+    W = np.zeros(6) + z
     for a in range(3):
-        if spatial:
-            fb[a] = g_tip[0, a] * force[0] + g_tip[1, a] * force[1] + g_tip[2, a] * force[2]
+        if spatial:  # f_body = R_tip^T f
+            W[3 + a] = frames[nf - 1, 0, a] * force[0] + frames[nf - 1, 1, a] * force[1] + frames[nf - 1, 2, a] * force[2]
         else:
-            fb[a] = force[a]
+            W[3 + a] = force[a]
+    generalised_force(q, ip, fp, W, grav, frames, traj, theta_b4, t3_b4, Q, work)
     for i in range(nq):
-        R[i] -= J_tip[3, i] * fb[0] + J_tip[4, i] * fb[1] + J_tip[5, i] * fb[2] + Qg[i]
-    return E
+        R[i] -= Q[i]
+    return E, theta_b4, t3_b4
 
 
 @njit
-def jacobian_columns(q, force, spatial, grav, variant_energy, ip, fp, cols, jac):
+def evaluate_tip_jacobian(q, ip, fp, frames, traj, J):
+    """Node frames and the 6 x nq tip body Jacobian at ``q``."""
+    work = np.zeros((4, _MMAX)) + 0.0 * q[0]
+    theta_b4, t3_b4 = forward_kinematics(q, ip, fp, frames, traj, work)
+    tip_jacobian(q, ip, fp, frames, traj, theta_b4, t3_b4, J, work)
+
+
+@njit
+def jacobian_columns(q, force, spatial, grav, variant_energy, ip, fp, cols, jac, n_frames):
     """``jac[:, k] = dR/dq[cols[k]]`` by complex steps of :func:`evaluate`."""
     nq = q.shape[0]
-    nf = ip[IP_N + 2] + ip[IP_N + 3] + 2
     qc = q.astype(np.complex128)
     Rc = np.zeros(nq, dtype=np.complex128)
-    gc = np.zeros((4, 4), dtype=np.complex128)
-    Jc = np.zeros((6, nq), dtype=np.complex128)
-    fc = np.zeros((nf, 4, 4), dtype=np.complex128)
+    fc = np.zeros((n_frames, 4, 4), dtype=np.complex128)
+    tc = np.zeros((n_frames - 2, TRAJ_WIDTH), dtype=np.complex128)
     for k in range(cols.shape[0]):
         j = cols[k]
         qc[j] = q[j] + 1j * _CS_STEP
-        evaluate(qc, force, spatial, grav, variant_energy, ip, fp, Rc, gc, Jc, fc)
+        evaluate(qc, force, spatial, grav, variant_energy, ip, fp, Rc, fc, tc)
         qc[j] = q[j]
         for i in range(nq):
             jac[i, k] = Rc[i].imag / _CS_STEP
@@ -132,9 +144,9 @@ class StaticModel:
         nq = self.arrays.nq
         n_frames = robot.discretisation.steps[2] + robot.discretisation.steps[3] + 2
         self._R = np.zeros(nq)
-        self._g = np.zeros((4, 4))
         self._J = np.zeros((6, nq))
         self._frames = np.zeros((n_frames, 4, 4))
+        self._traj = np.zeros((n_frames - 2, TRAJ_WIDTH))
         self.shape_cols = np.arange(4, nq, dtype=np.int64)
         self.all_cols = np.arange(nq, dtype=np.int64)
 
@@ -142,25 +154,31 @@ class StaticModel:
     def nq(self) -> int:
         return self.arrays.nq
 
-    def evaluate(self, q: np.ndarray, force: np.ndarray) -> Evaluation:
-        """Residual and kinematics at ``q`` for tip force ``force`` (N, in ``self.frame``)."""
+    def evaluate(self, q: np.ndarray, force: np.ndarray, load_scale: float = 1.0) -> Evaluation:
+        """Residual and kinematics at ``q`` for tip force ``load_scale * force`` (N, in
+        ``self.frame``) and gravity ``load_scale * self.gravity``."""
         a = self.arrays
-        E = evaluate(q, force, self.spatial, self.gravity, self.variant_energy, a.ip, a.fp,
-                     self._R, self._g, self._J, self._frames)
-        return Evaluation(self._R.copy(), float(E), self._g.copy(), self._J.copy(), self._frames.copy())
+        E, _, _ = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
+                           a.ip, a.fp, self._R, self._frames, self._traj)
+        R = self._R.copy()
+        evaluate_tip_jacobian(q, a.ip, a.fp, self._frames, self._traj, self._J)
+        return Evaluation(R, float(E), self._frames[-1].copy(), self._J.copy(), self._frames.copy())
 
-    def residual(self, q: np.ndarray, force: np.ndarray) -> np.ndarray:
+    def residual(self, q: np.ndarray, force: np.ndarray, load_scale: float = 1.0) -> np.ndarray:
+        """R(q) for tip force and gravity scaled by ``load_scale``."""
         a = self.arrays
-        evaluate(q, force, self.spatial, self.gravity, self.variant_energy, a.ip, a.fp,
-                 self._R, self._g, self._J, self._frames)
+        evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
+                 a.ip, a.fp, self._R, self._frames, self._traj)
         return self._R.copy()
 
-    def jacobian(self, q: np.ndarray, force: np.ndarray, cols=None) -> np.ndarray:
+    def jacobian(self, q: np.ndarray, force: np.ndarray, cols=None, load_scale: float = 1.0) -> np.ndarray:
         """``dR/dq[:, cols]`` (default: all columns), exact to round-off."""
         cols = self.all_cols if cols is None else np.asarray(cols, dtype=np.int64)
         a = self.arrays
         jac = np.zeros((self.nq, cols.size))
-        jacobian_columns(q, force, self.spatial, self.gravity, self.variant_energy, a.ip, a.fp, cols, jac)
+        jacobian_columns(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
+                         a.ip, a.fp, cols, jac,
+                         self._frames.shape[0])
         return jac
 
     def force_jacobian(self, evaluation: Evaluation) -> np.ndarray:

@@ -153,6 +153,16 @@ class _Loads:
 # Rod ODEs (batched over columns: every state row has shape (nb,))
 # --------------------------------------------------------------------------------------------------
 
+class _Diverged(ArithmeticError):
+    """A non-finite rate: the shot is abandoned (solve_ivp would otherwise never terminate)."""
+
+
+def _finite(dY):
+    if not np.isfinite(dY).all():
+        raise _Diverged
+    return dY.ravel()
+
+
 def _cross(a, b):
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
@@ -204,7 +214,7 @@ def _rhs_overlap(s, y, cfg: _Config, gravity):
                     + i.EI * ((u1y - k1[0]) ** 2 + (u1z - k1[1]) ** 2))
     dY[20] = i.EI * (u1y * k1[1] - u1z * k1[0])  # (T) for tube 1
     dY[21] = u1x - u0x
-    return dY.ravel()
+    return _finite(dY)
 
 
 def _rhs_alone(s, y, cfg: _Config, gravity):
@@ -217,7 +227,7 @@ def _rhs_alone(s, y, cfg: _Config, gravity):
     u = np.array([mb[0] / i.GJ, mb[1] / i.EI + k1[0], mb[2] / i.EI + k1[1]])
     dY = _common_rates(Y, R, u, i.rho_a, gravity)
     dY[18] = 0.5 * (i.GJ * u[0] ** 2 + i.EI * ((u[1] - k1[0]) ** 2 + (u[2] - k1[1]) ** 2))
-    return dY.ravel()
+    return _finite(dY)
 
 
 # --------------------------------------------------------------------------------------------------
@@ -254,8 +264,12 @@ def _orifice_state(cfg: _Config, loads: _Loads, X):
 
 
 def _integrate(fun, span, Y, cfg, loads, rtol, dense):
-    sol = solve_ivp(fun, span, Y.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol,
-                    args=(cfg, loads.gravity), dense_output=dense)
+    """Integrate one section with DOP853; a failed integration gives a NaN end state."""
+    try:
+        sol = solve_ivp(fun, span, Y.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol,
+                        args=(cfg, loads.gravity), dense_output=dense)
+    except _Diverged:
+        return np.full_like(Y, np.nan), None
     if sol.status != 0:
         return np.full_like(Y, np.nan), sol
     return sol.y[:, -1].reshape(Y.shape), sol
@@ -307,14 +321,15 @@ def _newton(cfg, loads, x0, rtol, max_iter=_MAX_NEWTON):
     evals = 1
     for _ in range(max_iter):
         norm = np.linalg.norm(F)
-        if not np.isfinite(norm) or norm <= 1e-3 * rtol * scale:
+        if not np.isfinite(J).all() or not np.isfinite(norm) or norm <= 1e-3 * rtol * scale:
             break
         dx = np.linalg.lstsq(J, -F, rcond=None)[0]
+        dx *= min(1.0, scale / np.linalg.norm(dx))  # trust region: one force scale per step
         t = 1.0
         while t >= 1.0 / 16.0:
             F_t, J_t = _residual_and_jacobian(cfg, loads, x + t * dx, rtol)
             evals += 1
-            if np.linalg.norm(F_t) < norm:
+            if np.linalg.norm(F_t) < norm and np.isfinite(J_t).all():
                 break
             t *= 0.5
         else:
@@ -387,13 +402,9 @@ class Equilibrium:
         s = X2 - cfg.D2
         out = np.zeros((num, 3))
         out[:, 0] = s
-        solA, solB = self._sections
-        inA = (s >= 0.0) & (s <= cfg.lA)
-        inB = s > cfg.lA
-        if inA.any():
-            out[inA] = solA.sol(s[inA])[0:3].T
-        if inB.any():
-            out[inB] = solB.sol(s[inB])[0:3].T
+        for sol, inside in zip(self._sections, ((s >= 0.0) & (s <= cfg.lA), s > cfg.lA)):
+            if inside.any():
+                out[inside] = sol.sol(s[inside])[0:3].T if sol is not None and sol.sol is not None else np.nan
         return out
 
 
@@ -411,7 +422,7 @@ def _equilibrium(cfg: _Config, loads: _Loads, rtol: float, guess, ramp: bool = T
         q_b=np.array([cfg.D1, cfg.D2, cfg.a1, cfg.a2]), unknowns=x, tip_position=tip[0:3].copy(),
         tip_rotation=tip[3:12].reshape(3, 3).copy(), tip_force_spatial=_spatial_tip_force(shot.tip, loads)[:, 0],
         energy=float(tip[18]), gravity_potential=float(tip[19]), converged=converged,
-        residual_norm=residual, iterations=evals, _cfg=cfg, _sections=tuple(sol for sol in shot.sections))
+        residual_norm=residual, iterations=evals, _cfg=cfg, _sections=shot.sections)
 
 
 def _check_vector(name, value) -> np.ndarray:

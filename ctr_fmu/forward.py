@@ -1,0 +1,172 @@
+"""The forward problem (seed Section III-A): base kinematics + tip force -> shape and base loads.
+
+The n shape rows of ``K(q) - Q_e(q) = tau`` (seed eq. 13) are solved for ``q_s`` at the given
+``q_b``; the four base rows then give ``tau_b`` (note 6.1). Large loads are applied by automatic
+load ramping: continuation in a load factor ``lam`` scaling the tip force and gravity, with a
+secant predictor, warm start and step-size control (note 6.5).
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+
+from . import newton
+from .bases import evaluate as evaluate_basis
+from .equilibrium import Equilibrium
+from .layout import B13, B24, FP_C, FP_S, model_arrays
+from .residual import StaticModel, check_vector
+from .robot import Robot, validate_q_b
+
+TOL = 1e-10  # shape-row residual / (EI1 + EI2)
+MIN_RAMP_STEP = 1.0 / 4096
+
+
+@lru_cache(maxsize=32)
+def static_model(robot: Robot, frame: str, variant: str, gravity: tuple | None) -> StaticModel:
+    """One preallocated model per (robot, load setting), reused by every solve."""
+    return StaticModel(robot, frame, variant, None if gravity is None else np.array(gravity))
+
+
+def _gravity_key(gravity):
+    if gravity is None:
+        return None
+    return tuple(check_vector("gravity", gravity, 3).tolist())
+
+
+def stiffness_scale(robot: Robot) -> float:
+    """``EI1 + EI2`` (N m^2), the scale of the shape rows."""
+    return robot.outer.bending_stiffness + robot.inner.bending_stiffness
+
+
+def _fit(robot: Robot, block: int, X: np.ndarray, w: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Least-squares coefficients of ``target(X)`` in block ``block``'s basis (L2 projection)."""
+    a = model_arrays(robot)
+    order = robot.discretisation.basis_order[2 if block == B13 else 3]
+    phi = evaluate_basis(robot.discretisation.basis, X, a.fp[FP_C + block], a.fp[FP_S + block], order)[0]
+    G = phi.T @ (w[:, None] * phi)
+    return np.linalg.solve(G, phi.T @ (w * target))
+
+
+def unloaded_guess(robot: Robot, q_b: np.ndarray) -> np.ndarray:
+    """Shape coordinates of the torsion-free unloaded state (note 6.5): the backbone bends with the
+    stiffness-weighted precurvature ``(EI1 k1o + EI2 R_x(a2 - a1) k2o)/(EI1 + EI2)`` in S3 and with
+    ``k2o`` in S4; torsions and relative twist rates are zero. Exact for planar linear precurvature.
+    """
+    a = model_arrays(robot)
+    D1, D2, a1, a2 = q_b
+    L1, L2 = robot.outer.length, robot.inner.length
+    dD = D2 - D1
+    EI1, EI2 = robot.outer.bending_stiffness, robot.inner.bending_stiffness
+    q_s = np.zeros(a.nq - 4)
+    gx, gw = np.polynomial.legendre.leggauss(12)
+
+    def nodes(lo, hi):
+        return 0.5 * (hi - lo) * (gx + 1.0) + lo, 0.5 * (hi - lo) * gw
+
+    X1, w1 = nodes(D1, L1)
+    k1 = robot.outer.precurvature.vector(X1)
+    k2 = robot.inner.precurvature.vector(X1 + dD)
+    c, s = np.cos(a2 - a1), np.sin(a2 - a1)
+    k2r = np.stack([c * k2[:, 0] - s * k2[:, 1], s * k2[:, 0] + c * k2[:, 1]], axis=1)
+    kb = (EI1 * k1 + EI2 * k2r) / (EI1 + EI2)
+    X4, w4 = nodes(L1 + dD, L2)
+    k4 = robot.inner.precurvature.vector(X4)
+    for block, X, w, target in ((B13, X1, w1, kb), (B24, X4, w4, k4)):
+        sl = a.block_slices[block]
+        m = (sl.stop - sl.start) // 3
+        for mode in (1, 2):
+            q_s[sl.start - 4 + mode * m: sl.start - 4 + (mode + 1) * m] = _fit(robot, block, X, w, target[:, mode - 1])
+    return q_s
+
+
+def _guess_vector(robot: Robot, guess, n: int):
+    """(q_s, shape Jacobian or None) from an Equilibrium, an array, or None."""
+    if guess is None:
+        return None, None
+    if isinstance(guess, Equilibrium):
+        jac = guess.shape_jacobian if guess.robot == robot else None
+        guess = guess.q_s if guess.robot == robot else None
+        if guess is None:
+            return None, None
+        return np.array(guess, dtype=float), jac
+    g = check_vector("guess", guess, n)
+    return g, None
+
+
+def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str = "energy", guess=None,
+            gravity=None, tol: float = TOL, max_iter: int = 50, max_time: float = 30.0) -> Equilibrium:
+    """Solve the forward problem (SI units: m, rad, N; ``gravity`` in m/s^2, spatial frame).
+
+    ``guess`` may be a previous :class:`Equilibrium` (warm start, reusing its Jacobian) or a
+    vector of shape coordinates. Without a guess, or if the warm start fails, the load is ramped
+    from the unloaded state. The result has ``converged=False`` and its residual if no solution
+    within ``tol`` was found.
+    """
+    q_b = validate_q_b(robot, q_b)
+    force = check_vector("tip_force", tip_force, 3)
+    model = static_model(robot, frame, variant, _gravity_key(gravity))
+    n = model.nq - 4
+    scale = stiffness_scale(robot)
+    cols = model.shape_cols
+    total = {"it": 0}
+
+    def attempt(lam, x0, B):
+        def fun(x):
+            return model.residual(np.concatenate([q_b, x]), force, lam)[4:]
+
+        def jac(x):
+            return model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :]
+
+        r = newton.solve(fun, jac, x0, scale=scale, tol=tol, max_iter=max_iter, jacobian=B, max_time=max_time)
+        total["it"] += r.iterations
+        return r
+
+    x0, B = _guess_vector(robot, guess, n)
+    result = None
+    if x0 is not None:
+        result = attempt(1.0, x0, B)
+    if result is None or not result.converged:
+        result = _ramp(attempt, unloaded_guess(robot, q_b), B)
+    return _equilibrium(model, robot, q_b, force, frame, variant, result, total["it"])
+
+
+def _ramp(attempt, x_start, B):
+    """Continuation in the load factor from 0 to 1 with secant predictor and step control."""
+    r = attempt(0.0, x_start, None)
+    if not r.converged:
+        r.message = "unloaded state: " + r.message
+        return r
+    lam, x, B = 0.0, r.x, r.jacobian
+    lam_prev, x_prev = None, None
+    step = 1.0
+    while lam < 1.0:
+        target = min(1.0, lam + step)
+        x0 = x if lam_prev is None else x + (target - lam) / (lam - lam_prev) * (x - x_prev)
+        r = attempt(target, x0, B)
+        if r.converged:
+            lam_prev, x_prev = lam, x
+            lam, x, B = target, r.x, r.jacobian
+            if r.iterations <= 6:
+                step = min(2.0 * step, 1.0)
+        else:
+            step *= 0.25
+            if step < MIN_RAMP_STEP:
+                r.message = f"load ramping stalled at load factor {lam:.4f}: {r.message}"
+                return r
+    return r
+
+
+def _equilibrium(model: StaticModel, robot, q_b, force, frame, variant, result, iterations) -> Equilibrium:
+    q = np.concatenate([q_b, result.x])
+    ev = model.evaluate(q, force)
+    R = ev.R
+    g = ev.g_tip
+    return Equilibrium(
+        robot=robot, q_b=q_b.copy(), q_s=result.x.copy(), tip_force=force.copy(), frame=frame, variant=variant,
+        gravity=model.gravity.copy(), tau_b=np.array([-R[0], -R[1], R[2], R[3]]),
+        tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
+        converged=bool(result.converged and np.isfinite(R).all()), residual_norm=float(result.norm),
+        iterations=int(iterations), message=result.message, frames=ev.frames, shape_jacobian=result.jacobian)
+

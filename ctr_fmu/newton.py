@@ -1,0 +1,88 @@
+"""A bounded, damped quasi-Newton solver for square systems F(x) = 0.
+
+Newton steps with the exact Jacobian, reused between iterations through Broyden's rank-one update
+while it keeps making progress, refreshed when it does not; a backtracking line search on
+``|F|^2`` guards every step. Iterations and wall time are bounded, and the result always says
+whether it converged and how small the residual got.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class NewtonResult:
+    x: np.ndarray
+    f: np.ndarray
+    jacobian: np.ndarray
+    converged: bool
+    norm: float
+    iterations: int
+    jacobian_evaluations: int
+    message: str
+
+
+def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobian=None,
+          max_time: float = 10.0) -> NewtonResult:
+    """Solve ``fun(x) = 0`` from ``x0``; convergence is ``|fun(x)| / scale <= tol``.
+
+    ``jac(x)`` returns the exact Jacobian; ``jacobian`` (optional) is a good approximation to start
+    from (e.g. the previous solution's), updated by Broyden's formula until a step fails.
+    """
+    t0 = time.perf_counter()
+    x = np.array(x0, dtype=float)
+    f = fun(x)
+    norm = float(np.linalg.norm(f)) / scale
+    if not np.isfinite(norm):
+        return NewtonResult(x, f, jacobian, False, norm, 0, 0, "residual is not finite at the initial guess")
+    B = jacobian
+    exact = False
+    n_jac = 0
+    for it in range(1, max_iter + 1):
+        if norm <= tol:
+            return NewtonResult(x, f, B, True, norm, it - 1, n_jac, "converged")
+        if time.perf_counter() - t0 > max_time:
+            return NewtonResult(x, f, B, False, norm, it - 1, n_jac, f"time limit of {max_time:g} s reached")
+        if B is None:
+            B = jac(x)
+            n_jac += 1
+            exact = True
+        step = _newton_step(B, f)
+        accepted = False
+        lam = 1.0
+        while step is not None and lam >= 1.0 / 64:
+            x_new = x + lam * step
+            f_new = fun(x_new)
+            norm_new = float(np.linalg.norm(f_new)) / scale
+            if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
+                accepted = True
+                break
+            if not exact:
+                break  # the approximate Jacobian misled us: refresh before backtracking
+            lam *= 0.5
+        if not accepted:
+            if exact:
+                return NewtonResult(x, f, B, False, norm, it, n_jac,
+                                    "line search failed with the exact Jacobian (no descent)")
+            B = None  # recompute exactly and retry from the same point
+            continue
+        dx = x_new - x
+        df = f_new - f
+        # Broyden's good update keeps the model consistent with the step just taken
+        B = B + np.outer(df - B @ dx, dx) / float(dx @ dx)
+        exact = False
+        x, f, norm = x_new, f_new, norm_new
+    return NewtonResult(x, f, B, norm <= tol, norm, max_iter, n_jac,
+                        "converged" if norm <= tol else f"no convergence in {max_iter} iterations")
+
+
+def _newton_step(B, f):
+    try:
+        step = -np.linalg.solve(B, f)
+    except np.linalg.LinAlgError:
+        step = -np.linalg.lstsq(B, f, rcond=None)[0]
+    return step if np.all(np.isfinite(step)) else None
