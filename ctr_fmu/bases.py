@@ -21,7 +21,8 @@ BASES = {"monomial": MONOMIAL, "legendre": LEGENDRE}
 def basis_eval(kind, X, c, l, m, val, der, der2, anti):
     """Fill the first ``m`` entries of ``val, der, der2, anti`` at material abscissa ``X``.
 
-    ``val = phi_i(X)``, ``der = d phi_i/dX``, ``der2 = d^2 phi_i/dX^2``, ``anti = int_c^X phi_i dX``.
+    ``val = phi_i(X)``, ``der = d phi_i/dX``, ``der2 = d^2 phi_i/dX^2``, ``anti`` an antiderivative
+    of ``phi_i`` in X (only its differences are used).
     Monomials: ``phi_i = x^i``. Legendre: ``phi_i = P_i(x)`` with ``P'_{i+1} = P'_{i-1} + (2i+1) P_i``
     and ``int P_i dx = (P_{i+1} - P_{i-1})/(2i+1)``.
     """

@@ -128,11 +128,12 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     if x0 is not None:
         result = attempt(1.0, x0, B)
     if result is None or not result.converged:
-        result = _ramp(attempt, unloaded_guess(robot, q_b), B)
+        result = _ramp(attempt, unloaded_guess(robot, q_b), B,
+                       lambda lam, x: model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :])
     return _equilibrium(model, robot, q_b, force, frame, variant, result, total["it"])
 
 
-def _ramp(attempt, x_start, B):
+def _ramp(attempt, x_start, B, exact_jacobian):
     """Continuation in the load factor from 0 to 1 with secant predictor and step control."""
     r = attempt(0.0, x_start, None)
     if not r.converged:
@@ -153,7 +154,10 @@ def _ramp(attempt, x_start, B):
         else:
             step *= 0.25
             if step < MIN_RAMP_STEP:
-                r.message = f"load ramping stalled at load factor {lam:.4f}: {r.message}"
+                sv = np.linalg.svd(exact_jacobian(lam, x), compute_uv=False)
+                r.message = (f"load ramping stalled at load factor {lam:.4f} ({r.message}); the shape "
+                             f"Jacobian there has condition number {sv[0] / sv[-1]:.3g}, growing near a "
+                             "limit point or bifurcation of the equilibrium path")
                 return r
     return r
 

@@ -41,9 +41,11 @@ Energy and generalized forces
      ``V = -sum_j rho_j A_j g . int r dX_j`` (in the guide ``int r dX = -D_j^2/2 e_x``).
 (tau_a) ``tau_aj = -m_jx(0) = +dPi/da_j`` (the base torque balances the guide's torsional moment).
 (tau_D) ``tau_Dj = -dPi/dD_j``: virtual work, by fourth-order finite differences of ``Pi`` over
-     re-solved equilibria; a local (follower) tip force is frozen at its spatial value
-     ``f_s = R_tip F`` of the equilibrium, which makes the difference quotient the exact generalized
-     force. This includes the sleeve's configurational (Eshelby-type) axial force.
+     re-solved equilibria (continuation in ``D_j`` along the branch; the step shrinks near a fold);
+     a local (follower) tip force is frozen at its spatial value ``f_s = R_tip F`` of the
+     equilibrium, which makes the difference quotient the exact generalized force. This includes the
+     sleeve's configurational (Eshelby-type) axial force: for a common retraction,
+     ``tau_D1 + tau_D2 = -n(0) . e_x - 1/2 (EI_0 + EI_1) |u_b(0+)|^2`` (+ the guide's axial weight).
 """
 
 from __future__ import annotations
@@ -426,7 +428,10 @@ def _equilibrium(cfg: _Config, loads: _Loads, rtol: float, guess, ramp: bool = T
 
 
 def _check_vector(name, value) -> np.ndarray:
-    v = np.asarray(value, dtype=float)
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(name, value, "a 3-vector of numbers") from None
     if v.shape != (3,):
         raise InvalidInputError(name, np.shape(value), "a 3-vector")
     if not np.all(np.isfinite(v)):
@@ -523,7 +528,8 @@ class CosseratResult:
     ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]``: axial base forces (positive pushing
     toward the orifice) and base torques about +x. ``converged`` and ``residual_norm`` (worst (BC)
     residual over the main and the finite-difference solves) cover every equilibrium used;
-    ``iterations`` counts the batched shooting integrations.
+    ``iterations`` counts the batched shooting integrations. If not converged, the fields hold the
+    last iterate and ``tau_D`` is NaN where it could not be computed.
     """
 
     q_b: np.ndarray
