@@ -21,7 +21,8 @@ class InvalidInputError(ValueError):
         self.field = field
         self.value = value
         self.valid = valid
-        super().__init__(f"invalid {field} = {value!r}: must be {valid}")
+        shown = value.item() if hasattr(value, "item") and getattr(value, "ndim", 1) == 0 else value
+        super().__init__(f"invalid {field} = {shown!r}: must be {valid}")
 
 
 def check_finite(field: str, value: float) -> float:

@@ -1,0 +1,152 @@
+"""Command line: ``ctr-fmu forward | table2 | bench``. Units are converted here, at the edge."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .description import load_robot
+from .errors import InvalidInputError
+from .forward import forward
+
+DEFAULT_ROBOT = Path(__file__).resolve().parents[1] / "models" / "table1.toml"
+
+
+def _robot(args):
+    robot = load_robot(args.robot)
+    if args.basis_order is not None or args.steps is not None:
+        robot = robot.with_discretisation(basis_order=args.basis_order, steps=args.steps)
+    return robot
+
+
+def _add_robot_args(p):
+    p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot description file (TOML)")
+    p.add_argument("--basis-order", type=int, default=None, help="strain-basis order of every section")
+    p.add_argument("--steps", type=int, nargs=4, default=None, metavar=("S1", "S2", "S3", "S4"),
+                   help="grid steps per section")
+
+
+def _q_b(args):
+    return np.array([args.d_mm[0] * 1e-3, args.d_mm[1] * 1e-3, *np.radians(args.alpha_deg)])
+
+
+def _print_equilibrium(eq):
+    t = eq.tau_b
+    print(f"converged      {eq.converged}  (residual {eq.residual_norm:.2e}, {eq.iterations} iterations)")
+    if not eq.converged:
+        print(f"               {eq.message}")
+    print(f"tau_D1  [N]    {t[0]: .6f}")
+    print(f"tau_D2  [N]    {t[1]: .6f}")
+    print(f"tau_a1  [N m]  {t[2]: .6f}")
+    print(f"tau_a2  [N m]  {t[3]: .6f}")
+    print(f"tau_D1 + tau_D2 [N] (friction-free sum, eq. 15) {t[0] + t[1]: .6f}")
+    x, y, z = eq.tip_position * 1e3
+    print(f"tip     [mm]   ({x:.4f}, {y:.4f}, {z:.4f})")
+
+
+def cmd_forward(args):
+    robot = _robot(args)
+    gravity = None if args.gravity_mps2 is None else np.array(args.gravity_mps2)
+    eq = forward(robot, _q_b(args), np.array(args.force_n), frame=args.frame, variant=args.variant, gravity=gravity)
+    if args.json:
+        print(json.dumps(eq.to_dict(), indent=2))
+    else:
+        _print_equilibrium(eq)
+    if args.plot:
+        from .plotting import plot_robots
+
+        plot_robots([eq], args.plot, labels=[f"F = {args.force_n} N ({args.frame})"])
+        print(f"plot written to {args.plot}", file=sys.stderr)
+    return 0 if eq.converged else 1
+
+
+def cmd_table2(args):
+    from .seed import TABLE2, TABLE2_EXPLANATION, TABLE2_Q_B
+
+    robot = _robot(args)
+    rows, eqs = [], []
+    head = f"{'F_tip (N, local)':>18} {'variant':>10} | {'':>8}{'tau_D1 N':>10}{'tau_D2 N':>10}{'tau_a1 Nm':>11}{'tau_a2 Nm':>11} | tip (mm)"
+    print(f"Seed Table II, base kinematics D1 = 40 mm, D2 = 80 mm, a1 = a2 = 0, robot {robot.name}, "
+          f"bases of order {robot.discretisation.basis_order}")
+    print(head)
+    print("-" * len(head))
+    ok = True
+    for F, paper in TABLE2:
+        print(f"{str(list(F)):>18} {'seed':>10} | {'paper':>8}" + "".join(f"{v:>10.4f}" if i < 2 else f"{v:>11.4f}"
+                                                                   for i, v in enumerate(paper)))
+        for variant in ("energy", "projection"):
+            eq = forward(robot, TABLE2_Q_B, np.array(F), variant=variant)
+            ok &= eq.converged
+            t = eq.tau_b
+            d = t - np.array(paper)
+            tip = eq.tip_position * 1e3
+            print(f"{'':>18} {variant:>10} | {'ours':>8}" + "".join(f"{v:>10.4f}" if i < 2 else f"{v:>11.4f}"
+                                                               for i, v in enumerate(t))
+                  + f" | ({tip[0]:.1f}, {tip[1]:.1f}, {tip[2]:.1f})")
+            print(f"{'':>18} {'':>10} | {'diff':>8}" + "".join(f"{v:>10.4f}" if i < 2 else f"{v:>11.4f}"
+                                                            for i, v in enumerate(d)))
+            rows.append({"tip_force_N": list(F), "variant": variant, "paper": list(paper), "ours": t.tolist(),
+                         "tip_position_mm": tip.tolist(), "converged": eq.converged})
+            if variant == "energy":
+                eqs.append(eq)
+    print()
+    print(TABLE2_EXPLANATION)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2))
+    if args.plot:
+        from .plotting import plot_robots
+
+        plot_robots(eqs, args.plot, labels=[str(list(F)) for F, _ in TABLE2], title="Table II loads (Fig. 2)")
+        print(f"plot written to {args.plot}", file=sys.stderr)
+    return 0 if ok else 1
+
+
+def cmd_bench(args):
+    from .bench import main as bench_main
+
+    return bench_main(repeats=args.repeats)
+
+
+def build_parser():
+    parser = argparse.ArgumentParser(prog="ctr-fmu", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("forward", help="forward problem: base kinematics + tip force -> shape and base loads")
+    _add_robot_args(p)
+    p.add_argument("--d-mm", type=float, nargs=2, default=[40.0, 80.0], metavar=("D1", "D2"))
+    p.add_argument("--alpha-deg", type=float, nargs=2, default=[0.0, 0.0], metavar=("A1", "A2"))
+    p.add_argument("--force-n", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("FX", "FY", "FZ"))
+    p.add_argument("--frame", choices=("local", "spatial"), default="local")
+    p.add_argument("--variant", choices=("energy", "projection"), default="energy")
+    p.add_argument("--gravity-mps2", type=float, nargs=3, default=None, metavar=("GX", "GY", "GZ"))
+    p.add_argument("--json", action="store_true", help="print JSON with unit-suffixed keys")
+    p.add_argument("--plot", default=None, metavar="FILE.png")
+    p.set_defaults(func=cmd_forward)
+
+    p = sub.add_parser("table2", help="the seed's Table II side by side with this model, both variants")
+    _add_robot_args(p)
+    p.add_argument("--json", default=None, metavar="FILE.json")
+    p.add_argument("--plot", default=None, metavar="FILE.png")
+    p.set_defaults(func=cmd_table2)
+
+    p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")
+    p.add_argument("--repeats", type=int, default=50)
+    p.set_defaults(func=cmd_bench)
+    return parser
+
+
+def main(argv=None):
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except InvalidInputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
