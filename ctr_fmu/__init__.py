@@ -3,8 +3,9 @@
 from .description import load_robot
 from .equilibrium import Equilibrium
 from .errors import InvalidInputError
+from .estimation import EstimatorTracker, Estimate, estimate
 from .forward import forward
 from .robot import Discretisation, Precurvature, Robot, Tube
 
-__all__ = ["load_robot", "forward", "Equilibrium", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
+__all__ = ["load_robot", "forward", "Equilibrium", "estimate", "Estimate", "EstimatorTracker", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
 __version__ = "0.1.0"

@@ -165,12 +165,19 @@ def _ramp(attempt, x_start, B, exact_jacobian):
 def _equilibrium(model: StaticModel, robot, q_b, force, frame, variant, result, iterations) -> Equilibrium:
     q = np.concatenate([q_b, result.x])
     ev = model.evaluate(q, force)
+    return make_equilibrium(model, q_b, result.x, force, ev, result.converged, result.norm, iterations,
+                            result.message, result.jacobian)
+
+
+def make_equilibrium(model: StaticModel, q_b, q_s, force, ev, converged, norm, iterations, message,
+                     shape_jacobian=None) -> Equilibrium:
+    """An :class:`Equilibrium` from an evaluation of the residual at the solved state."""
     R = ev.R
     g = ev.g_tip
     return Equilibrium(
-        robot=robot, q_b=q_b.copy(), q_s=result.x.copy(), tip_force=force.copy(), frame=frame, variant=variant,
+        robot=model.robot, q_b=np.array(q_b, dtype=float), q_s=np.array(q_s, dtype=float),
+        tip_force=np.array(force, dtype=float), frame=model.frame, variant=model.variant,
         gravity=model.gravity.copy(), tau_b=np.array([-R[0], -R[1], R[2], R[3]]),
         tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
-        converged=bool(result.converged and np.isfinite(R).all()), residual_norm=float(result.norm),
-        iterations=int(iterations), message=result.message, frames=ev.frames, shape_jacobian=result.jacobian)
-
+        converged=bool(converged and np.isfinite(R).all()), residual_norm=float(norm),
+        iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian)

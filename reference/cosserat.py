@@ -41,7 +41,8 @@ Energy and generalized forces
      ``V = -sum_j rho_j A_j g . int r dX_j`` (in the guide ``int r dX = -D_j^2/2 e_x``).
 (tau_a) ``tau_aj = -m_jx(0) = +dPi/da_j`` (the base torque balances the guide's torsional moment).
 (tau_D) ``tau_Dj = -dPi/dD_j``: virtual work, by fourth-order finite differences of ``Pi`` over
-     re-solved equilibria (continuation in ``D_j`` along the branch; the step shrinks near a fold);
+     re-solved equilibria (continuation in ``D_j`` along the branch; the step is halved until two
+     successive quotients agree);
      a local (follower) tip force is frozen at its spatial value ``f_s = R_tip F`` of the
      equilibrium, which makes the difference quotient the exact generalized force. This includes the
      sleeve's configurational (Eshelby-type) axial force: for a common retraction,
@@ -64,7 +65,7 @@ _N_OVERLAP = 22  # r(3) R(9) n(3) m(3) E V m_1x theta
 _N_ALONE = 20  # r(3) R(9) n(3) m(3) E V
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(24)
 _FD_STEP = 1e-3  # m, first step of the tau_D difference quotients
-_FD_MIN_STEP = 1e-5  # m
+_FD_MIN_STEP = 2e-6  # m
 _JAC_STEP = 1e-7  # relative step of the shooting Jacobian
 _MAX_NEWTON = 15
 _MAX_DIRECT = 8  # Newton iterations tried before load continuation
@@ -103,6 +104,11 @@ class _Rod:
                 X = 0.5 * (a + b) + 0.5 * (b - a) * _GAUSS_X
                 total += 0.5 * (b - a) * np.dot(_GAUSS_W, np.sum(self.precurvature.vector(X) ** 2, axis=-1))
         return 0.5 * self.EI * total
+
+    def kinks(self, D: float) -> tuple[float, ...]:
+        """Arc lengths ``s`` (from the orifice) where the precurvature starts: a jump of the ODE rates."""
+        start = self.precurvature.straight_length
+        return (start - D,) if start > 0.0 else ()
 
     def max_precurvature(self) -> float:
         return float(np.max(np.abs(self.precurvature.vector(np.linspace(0.0, self.length, 101)))))
@@ -238,11 +244,11 @@ def _rhs_alone(s, y, cfg: _Config, gravity):
 
 @dataclass(frozen=True)
 class _Shot:
-    """One batched integration: residuals (7, nb), tip state (20, nb), dense solutions if requested."""
+    """One batched integration: residuals (7, nb), tip state (20, nb), the solve_ivp pieces."""
 
     residual: np.ndarray
     tip: np.ndarray
-    sections: tuple
+    pieces: list
 
 
 def _orifice_state(cfg: _Config, loads: _Loads, X):
@@ -265,32 +271,38 @@ def _orifice_state(cfg: _Config, loads: _Loads, X):
     return Y
 
 
-def _integrate(fun, span, Y, cfg, loads, rtol, dense):
-    """Integrate one section with DOP853; a failed integration gives a NaN end state."""
-    try:
-        sol = solve_ivp(fun, span, Y.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol,
-                        args=(cfg, loads.gravity), dense_output=dense)
-    except _Diverged:
-        return np.full_like(Y, np.nan), None
-    if sol.status != 0:
-        return np.full_like(Y, np.nan), sol
-    return sol.y[:, -1].reshape(Y.shape), sol
+def _integrate(fun, a, b, kinks, Y, cfg, loads, rtol, dense, pieces):
+    """Integrate one section from ``a`` to ``b`` with DOP853, restarting at the precurvature kinks
+    (the rates jump there). Appends the solve_ivp results to ``pieces``; failure gives a NaN state."""
+    knots = [a] + sorted(t for t in kinks if a < t < b) + [b]
+    for t0, t1 in zip(knots[:-1], knots[1:]):
+        try:
+            sol = solve_ivp(fun, (t0, t1), Y.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol,
+                            args=(cfg, loads.gravity), dense_output=dense)
+        except _Diverged:
+            return np.full_like(Y, np.nan)
+        if sol.status != 0:
+            return np.full_like(Y, np.nan)
+        pieces.append(sol)
+        Y = sol.y[:, -1].reshape(Y.shape)
+    return Y
 
 
 def _shoot(cfg: _Config, loads: _Loads, X, rtol: float, dense: bool = False) -> _Shot:
     """Integrate sections A and B for every column of ``X`` (7, nb) and evaluate the (BC) residuals."""
-    nb = X.shape[1]
-    YA, solA = _integrate(_rhs_overlap, (0.0, cfg.lA), _orifice_state(cfg, loads, X), cfg, loads, rtol, dense)
+    nb, pieces = X.shape[1], []
+    kinks = cfg.outer.kinks(cfg.D1) + cfg.inner.kinks(cfg.D2)
+    YA = _integrate(_rhs_overlap, 0.0, cfg.lA, kinks, _orifice_state(cfg, loads, X), cfg, loads, rtol, dense, pieces)
     RA = YA[3:12].reshape(3, 3, nb)
     axial = np.einsum("ib,ib->b", RA[:, 0], YA[15:18])
     YB = YA[:_N_ALONE].copy()
     YB[3:12] = np.einsum("ikb,kjb->ijb", RA, _rot_x(YA[21])).reshape(9, nb)  # R_1 = R_0 Rx(theta)
-    tip, solB = _integrate(_rhs_alone, (cfg.lA, cfg.l), YB, cfg, loads, rtol, dense)
+    tip = _integrate(_rhs_alone, cfg.lA, cfg.l, kinks, YB, cfg, loads, rtol, dense, pieces)
     residual = np.empty((N_UNKNOWNS, nb))
     residual[0] = (axial - YA[20]) / cfg.l  # m_0x(lA) = 0
     residual[1:4] = tip[12:15] - _spatial_tip_force(tip, loads)
     residual[4:7] = tip[15:18] / cfg.l
-    return _Shot(residual, tip, (solA, solB))
+    return _Shot(residual, tip, pieces)
 
 
 def _spatial_tip_force(tip, loads: _Loads):
@@ -385,7 +397,7 @@ class Equilibrium:
     residual_norm: float
     iterations: int
     _cfg: _Config = field(repr=False, compare=False)
-    _sections: tuple = field(repr=False, compare=False)
+    _pieces: list = field(repr=False, compare=False)
 
     @property
     def base_torsion(self) -> np.ndarray:
@@ -404,9 +416,10 @@ class Equilibrium:
         s = X2 - cfg.D2
         out = np.zeros((num, 3))
         out[:, 0] = s
-        for sol, inside in zip(self._sections, ((s >= 0.0) & (s <= cfg.lA), s > cfg.lA)):
-            if inside.any():
-                out[inside] = sol.sol(s[inside])[0:3].T if sol is not None and sol.sol is not None else np.nan
+        out[s >= 0.0] = np.nan  # unless covered by a successful piece below
+        for piece in self._pieces:
+            inside = (s >= piece.t[0]) & (s <= piece.t[-1])
+            out[inside] = piece.sol(s[inside])[0:3].T
         return out
 
 
@@ -424,7 +437,7 @@ def _equilibrium(cfg: _Config, loads: _Loads, rtol: float, guess, ramp: bool = T
         q_b=np.array([cfg.D1, cfg.D2, cfg.a1, cfg.a2]), unknowns=x, tip_position=tip[0:3].copy(),
         tip_rotation=tip[3:12].reshape(3, 3).copy(), tip_force_spatial=_spatial_tip_force(shot.tip, loads)[:, 0],
         energy=float(tip[18]), gravity_potential=float(tip[19]), converged=converged,
-        residual_norm=residual, iterations=evals, _cfg=cfg, _sections=shot.sections)
+        residual_norm=residual, iterations=evals, _cfg=cfg, _pieces=shot.pieces)
 
 
 def _check_vector(name, value) -> np.ndarray:
@@ -476,41 +489,49 @@ def _stencil(lower: float, upper: float, h: float):
     return (offsets, weights) if upper >= lower else (-offsets, -weights)
 
 
-def _follow(eq: Equilibrium, loads: _Loads, j: int, displacements, rtol):
-    """Equilibria at ``D_j + d`` on the branch of ``eq``, for ``d`` of one sign in increasing ``|d|``:
-    continuation in ``D_j`` from ``eq`` with a secant predictor (never restarted from zero load).
-    Returns the equilibria reached, stopping at the first failure."""
-    d_prev, x_prev, slope, out = 0.0, eq.unknowns, np.zeros(N_UNKNOWNS), []
-    for d in displacements:
-        moved = _equilibrium(eq._cfg.moved(j, d), loads, rtol, x_prev + slope * (d - d_prev), ramp=False)
-        out.append(moved)
-        if not moved.converged:
-            break
-        slope, d_prev, x_prev = (moved.unknowns - x_prev) / (d - d_prev), d, moved.unknowns
-    return out
+def _solve_moved(eq: Equilibrium, loads: _Loads, j: int, d: float, solved: dict, rtol) -> Equilibrium:
+    """Equilibrium at ``D_j + d`` on the branch of ``eq`` (continuation in ``D_j``, never restarted
+    from zero load): Newton from the secant through the two solved displacements nearest to ``d``."""
+    near = sorted(solved, key=lambda e: abs(e - d))[:2]
+    guess = solved[near[0]].unknowns
+    if len(near) == 2:
+        (d0, d1), (x0, x1) = near, (solved[near[0]].unknowns, solved[near[1]].unknowns)
+        guess = x0 + (x1 - x0) * (d - d0) / (d1 - d0)
+    return _equilibrium(eq._cfg.moved(j, d), loads, rtol, guess, ramp=False)
 
 
 def _insertion_force(eq: Equilibrium, loads: _Loads, j: int, rtol):
-    """(tau_D) ``tau_Dj = -dPi/dD_j`` by a fourth-order difference quotient over re-solved equilibria.
-    The step shrinks (down to ``_FD_MIN_STEP``) until every stencil point stays on ``eq``'s branch.
-    Returns ``(tau_Dj, converged, worst residual, integrations)``."""
+    """(tau_D) ``tau_Dj = -dPi/dD_j`` by fourth-order difference quotients over re-solved equilibria.
+
+    The step is halved from ``_FD_STEP`` until two successive quotients agree (their difference
+    bounds the truncation error, which falls 16x per halving) and every stencil point is on the
+    branch of ``eq``. Returns ``(tau_Dj, converged, worst residual, integrations)``."""
     lower, upper = eq._cfg.margins(j)
-    h, evals = min(_FD_STEP, max(lower, upper) / 5.0), 0
-    while True:
+    h = min(_FD_STEP, max(lower, upper) / 5.0)
+    tol = _fd_tolerance(rtol, _force_scale(eq._cfg, loads))
+    solved, evals, previous = {0.0: eq}, 0, None
+    while h >= _FD_MIN_STEP:
         offsets, weights = _stencil(lower, upper, h)
-        solved = {0.0: eq}
-        for side in (offsets[offsets < 0][::-1], offsets[offsets > 0]):
-            for o, moved in zip(side, _follow(eq, loads, j, side * h, rtol)):
-                solved[o] = moved
-        evals += sum(m.iterations for o, m in solved.items() if o != 0.0)
-        ok = len(solved) == len(set(offsets) | {0.0}) and all(m.converged for m in solved.values())
-        if ok or h / 4.0 < _FD_MIN_STEP:
-            break
-        h /= 4.0
+        for d in sorted(set(offsets * h) - set(solved), key=abs):
+            moved = _solve_moved(eq, loads, j, d, solved, rtol)
+            evals += moved.iterations
+            if moved.converged:
+                solved[d] = moved
+        if all(d in solved for d in offsets * h):
+            estimate = -sum(w * solved[d].potential() for d, w in zip(offsets * h, weights)) / h
+            if previous is not None and abs(estimate - previous) <= tol:
+                return estimate, True, max(m.residual_norm for m in solved.values()), evals
+            previous = estimate
+        else:
+            previous = None
+        h *= 0.5
     worst = max(m.residual_norm for m in solved.values())
-    if not ok:
-        return np.nan, False, worst, evals
-    return -sum(w * solved[o].potential() for o, w in zip(offsets, weights)) / h, True, worst, evals
+    return (np.nan if previous is None else previous), False, worst, evals
+
+
+def _fd_tolerance(rtol, scale):
+    """Agreement required of successive tau_D quotients (N): above their noise ~ rtol Pi / h."""
+    return 1e3 * rtol * scale
 
 
 def _insertion_forces(eq: Equilibrium, gravity, rtol):

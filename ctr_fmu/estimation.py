@@ -1,0 +1,335 @@
+"""Shape and tip-force estimation from actuation readings alone (seed Section III-B).
+
+Given the base kinematics ``q_b`` and the four measured base loads ``tau_b``, find the shape
+coordinates ``q_s`` and the tip force ``F``:
+
+* ``method="lm"``: the overdetermined problem of seed eq. (16), n + 4 equations in n + 3 unknowns.
+  The n shape rows ``R_s(q_s, F) = 0`` are the model and are held exactly; the four base rows are
+  measurements, fitted in weighted least squares (weights ``1/reading_std^2``). Each iteration is a
+  constrained Gauss-Newton step with Levenberg-Marquardt damping: linearising the shape rows,
+  ``dq = u + V dF`` with ``u = -A_s^{-1} R_s`` and ``V = -A_s^{-1} B_s``, the readings become
+  ``m0 + G dF`` with the 4 x 3 sensitivity ``G = S (B_b + A_b V) / sigma``, and
+  ``(G^T G + mu diag(G^T G)) dF = -G^T m0``. ``A = dR/dq_s`` is exact (complex step) at cold start
+  and Broyden-updated between exact refreshes; ``B = dR/dF = -J_tip^T [0; I]`` is exact every step.
+* ``method="summed"``: the friction-free variant of seed eq. (15): the D rows are summed and only
+  ``tau_D1 + tau_D2`` is used, giving n + 3 equations in n + 3 unknowns, solved by Newton's method.
+  The problem is multi-valued (seed III-B), so it needs a warm start from a quasi-static history.
+
+The first-order covariance of the estimated force is ``(G^T G)^{-1}`` for the summed-or-not
+readings with standard deviations ``reading_std``; a rank-deficient ``G`` (readings blind to some
+force direction) is reported by ``observable = False`` and a large ``std``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+from . import newton
+from .equilibrium import Equilibrium
+from .errors import InvalidInputError
+from .forward import TOL, forward, make_equilibrium, static_model, stiffness_scale, _gravity_key
+from .residual import StaticModel, check_vector
+from .robot import Robot, validate_q_b
+
+METHODS = ("lm", "summed")
+READINGS = ("tau_D1_N", "tau_D2_N", "tau_a1_Nm", "tau_a2_Nm")
+LEVER_ARM = 0.01  # m: default ratio of torque to force reading noise
+DEFAULT_READING_STD = np.array([0.01, 0.01, 0.01 * LEVER_ARM, 0.01 * LEVER_ARM])
+SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # tau_b = SIGN * R[:4]  (note 5.5)
+STEP_TOL = 1e-10  # relative size of the last force step at convergence
+OBSERVABILITY_LIMIT = 1e8  # condition number of the weighted sensitivity G beyond which F is unobservable
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """An estimated tip force and the equilibrium it implies.
+
+    ``tip_force`` is in ``frame`` (N). ``residual_norm`` is the weighted misfit of the readings,
+    ``|(tau_model - tau_b) / reading_std|`` (0 for consistent noise-free readings); the shape rows
+    always satisfy the forward tolerance when ``converged``. ``covariance``/``std`` (N^2, N) are the
+    first-order uncertainty of the force for readings of standard deviation ``reading_std``.
+    """
+
+    tip_force: np.ndarray
+    frame: str
+    method: str
+    equilibrium: Equilibrium
+    converged: bool
+    residual_norm: float
+    iterations: int
+    reading_std: np.ndarray
+    message: str = ""
+    jacobian: np.ndarray = field(default=None, repr=False)
+
+    @cached_property
+    def sensitivity(self) -> np.ndarray:
+        """``G``: d(readings / reading_std)/dF at the estimate, from the exact Jacobian."""
+        model = static_model(self.equilibrium.robot, self.frame, self.equilibrium.variant,
+                             _gravity_key(self.equilibrium.gravity if self.equilibrium.gravity.any() else None))
+        return _sensitivity(model, self.equilibrium.q, self.tip_force, self.method, self.reading_std)
+
+    @cached_property
+    def singular_values(self) -> np.ndarray:
+        return np.linalg.svd(self.sensitivity, compute_uv=False)
+
+    @property
+    def condition_number(self) -> float:
+        s = self.singular_values
+        return float(s[0] / s[-1]) if s[-1] > 0 else float("inf")
+
+    @property
+    def observable(self) -> bool:
+        """False where the readings cannot determine all three force components (rank loss)."""
+        return bool(self.condition_number < OBSERVABILITY_LIMIT)
+
+    @cached_property
+    def covariance(self) -> np.ndarray:
+        """First-order covariance of the force, ``(G^T G)^{-1}`` (N^2); inf where unobservable."""
+        G = self.sensitivity
+        if not self.observable:
+            return np.full((3, 3), np.inf)
+        return np.linalg.inv(G.T @ G)
+
+    @property
+    def std(self) -> np.ndarray:
+        """Standard deviation of each force component (N)."""
+        return np.sqrt(np.diag(self.covariance))
+
+    def to_dict(self) -> dict:
+        d = {
+            "method": self.method,
+            "frame": self.frame,
+            "tip_force_N": self.tip_force.tolist(),
+            "tip_force_std_N": self.std.tolist(),
+            "observable": self.observable,
+            "tip_position_mm": (self.equilibrium.tip_position * 1e3).tolist(),
+            "converged": bool(self.converged),
+            "residual_norm": self.residual_norm,
+            "iterations": int(self.iterations),
+        }
+        if not self.converged:
+            d["message"] = self.message
+        return d
+
+
+def _readings_std(reading_std) -> np.ndarray:
+    if reading_std is None:
+        return DEFAULT_READING_STD.copy()
+    s = check_vector("reading_std", reading_std, 4)
+    bad = np.flatnonzero(s <= 0)
+    if bad.size:
+        raise InvalidInputError(f"reading_std[{bad[0]}]", s[bad[0]], "> 0")
+    return s
+
+
+def _measured(method, tau_b, sigma):
+    """Scaled readings and their model counterpart as functions of R[:4]."""
+    if method == "lm":
+        return lambda R4: (SIGN * R4 - tau_b) / sigma
+    sum_sigma = np.hypot(sigma[0], sigma[1])
+    target = np.array([tau_b[0] + tau_b[1], tau_b[2], tau_b[3]])
+    scale = np.array([sum_sigma, sigma[2], sigma[3]])
+    return lambda R4: (np.array([-(R4[0] + R4[1]), R4[2], R4[3]]) - target) / scale
+
+
+def _reading_rows(method, sigma):
+    """Matrix mapping R[:4] increments to scaled reading increments."""
+    if method == "lm":
+        return np.diag(SIGN / sigma)
+    sum_sigma = np.hypot(sigma[0], sigma[1])
+    return np.array([[-1.0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]) / np.array([[sum_sigma], [sigma[2]], [sigma[3]]])
+
+
+def _sensitivity(model: StaticModel, q, F, method, sigma) -> np.ndarray:
+    """``G = P (B_b + A_b V)``, ``V = -A_s^{-1} B_s`` at (q, F): readings' response to F along equilibria."""
+    A = model.jacobian(q, F, model.shape_cols)
+    B = model.force_jacobian(model.evaluate(q, F))
+    V = -np.linalg.solve(A[4:], B[4:])
+    return _reading_rows(method, sigma) @ (B[:4] + A[:4] @ V)
+
+
+def _start(robot, q_b, guess, model, method):
+    """Initial (q_s, F, solver Jacobian or None) from an Estimate, an Equilibrium, or the unloaded state.
+
+    The solver Jacobian is ``dR/dq_s`` ((n+4) x n) for "lm" and the scaled square Jacobian of the
+    summed system ((n+3) x (n+3)) for "summed"; it is reused only by the same method.
+    """
+    if isinstance(guess, Estimate):
+        eq, F = guess.equilibrium, guess.tip_force
+        A = guess.jacobian if guess.method == method and guess.frame == model.frame else None
+    elif isinstance(guess, Equilibrium):
+        eq, F, A = guess, guess.tip_force if guess.frame == model.frame else np.zeros(3), None
+    elif guess is None:
+        if method == "summed":
+            raise InvalidInputError("guess", None, "an Estimate or Equilibrium to start from: the summed problem is "
+                                    "multi-valued (seed III-B) and is solved only by continuation from a previous step")
+        eq, F, A = forward(robot, q_b, np.zeros(3), frame=model.frame, variant=model.variant,
+                           gravity=model.gravity if model.gravity.any() else None), np.zeros(3), None
+    else:
+        raise InvalidInputError("guess", type(guess).__name__, "an Estimate, an Equilibrium or None")
+    if eq.robot != robot:
+        raise InvalidInputError("guess", "(another robot)", "a state of the same robot and discretisation")
+    n = model.nq - 4
+    if A is not None and A.shape != ((n + 4, n) if method == "lm" else (n + 3, n + 3)):
+        A = None
+    return eq.q_s.copy(), np.array(F, dtype=float), A
+
+
+def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "local", variant: str = "energy",
+             guess=None, reading_std=None, gravity=None, tol: float = TOL, max_iter: int = 100,
+             max_time: float = 30.0) -> Estimate:
+    """Estimate the tip force (in ``frame``) and the shape from ``q_b`` and ``tau_b`` (SI units).
+
+    ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]`` with the sign conventions of
+    :class:`~ctr_fmu.equilibrium.Equilibrium`. ``guess`` (a previous :class:`Estimate` or an
+    :class:`Equilibrium`) warm-starts the solve and is required by ``method="summed"``.
+    ``reading_std`` (4 values, default 0.01 N and 1e-4 N m) weights the readings and sets the
+    reported covariance.
+    """
+    if method not in METHODS:
+        raise InvalidInputError("method", method, f"one of {METHODS}")
+    q_b = validate_q_b(robot, q_b)
+    tau_b = check_vector("tau_b", tau_b, 4)
+    sigma = _readings_std(reading_std)
+    model = static_model(robot, frame, variant, _gravity_key(gravity))
+    q_s, F, A = _start(robot, q_b, guess, model, method)
+    solve = _solve_lm if method == "lm" else _solve_summed
+    q_s, F, A, converged, norm, it, msg = solve(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+    q = np.concatenate([q_b, q_s])
+    ev = model.evaluate(q, F)
+    shape_norm = float(np.linalg.norm(ev.R[4:])) / stiffness_scale(robot)
+    converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
+    shape_jac = None if A is None else (A[4:] if method == "lm" else A[:-3, :-3] * stiffness_scale(robot))
+    eq = make_equilibrium(model, q_b, q_s, F, ev, converged, shape_norm, it, msg, shape_jac)
+    return Estimate(tip_force=F.copy(), frame=frame, method=method, equilibrium=eq, converged=converged,
+                    residual_norm=float(norm), iterations=int(it), reading_std=sigma, message=msg, jacobian=A)
+
+
+def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
+    """Constrained Gauss-Newton / Levenberg-Marquardt on (q_s, F) (module docstring)."""
+    t0 = time.perf_counter()
+    EI = stiffness_scale(model.robot)
+    meas = _measured("lm", tau_b, sigma)
+    P = _reading_rows("lm", sigma)
+    penalty = 1e8
+
+    def state(q_s, F):
+        q = np.concatenate([q_b, q_s])
+        ev = model.evaluate(q, F)
+        m = meas(ev.R[:4])
+        return ev, m, float(m @ m + penalty * (ev.R[4:] @ ev.R[4:]) / EI**2)
+
+    ev, m, phi = state(q_s, F)
+    B = model.force_jacobian(ev)
+    exact = False
+    mu = 1e-6
+    for it in range(1, max_iter + 1):
+        if time.perf_counter() - t0 > max_time:
+            return q_s, F, A, False, float(np.linalg.norm(m)), it - 1, f"time limit of {max_time:g} s reached"
+        if A is None:
+            A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
+            exact = True
+        try:
+            lu_rhs = np.linalg.solve(A[4:], np.column_stack([ev.R[4:], B[4:]]))
+        except np.linalg.LinAlgError:
+            return q_s, F, A, False, float(np.linalg.norm(m)), it, "singular shape Jacobian"
+        u, V = -lu_rhs[:, 0], -lu_rhs[:, 1:]
+        G = P @ (B[:4] + A[:4] @ V)
+        m0 = m + P @ (A[:4] @ u)
+        H = G.T @ G
+        g = G.T @ m0
+        shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
+        if shape_ok and exact:
+            dF_gn = np.linalg.lstsq(G, -m0, rcond=None)[0]
+            if np.linalg.norm(dF_gn) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
+                return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged"
+        accepted = False
+        for _ in range(12):
+            dF = -np.linalg.solve(H + mu * np.diag(np.diag(H) + 1e-30), g)
+            dq = u + V @ dF
+            ev_n, m_n, phi_n = state(q_s + dq, F + dF)
+            if np.isfinite(phi_n) and phi_n <= phi:
+                accepted = True
+                break
+            if not exact:
+                break
+            mu *= 10.0
+        if not accepted:
+            if exact:
+                return q_s, F, A, False, float(np.linalg.norm(m)), it, "no descent with the exact Jacobian"
+            A = None  # refresh, then either converge (tiny Gauss-Newton step) or descend exactly
+            continue
+        B_n = model.force_jacobian(ev_n)
+        # Broyden update of dR/dq_s with the force part taken exactly
+        dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
+        A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq) if dq @ dq > 0 else A
+        exact = False
+        q_s, F, ev, m, phi, B = q_s + dq, F + dF, ev_n, m_n, phi_n, B_n
+        mu = max(mu / 10.0, 1e-12)
+        shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
+        if shape_ok and (np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)) or np.linalg.norm(m) <= 1e-10):
+            return q_s, F, A, True, float(np.linalg.norm(m)), it, "converged"
+    return q_s, F, A, False, float(np.linalg.norm(m)), max_iter, f"no convergence in {max_iter} iterations"
+
+
+def _solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
+    """Newton's method on the square friction-free system (n shape rows + 3 summed readings)."""
+    EI = stiffness_scale(model.robot)
+    meas = _measured("summed", tau_b, sigma)
+    P = _reading_rows("summed", sigma)
+    n = model.nq - 4
+    # rows: shape rows / (EI1 + EI2), then the three summed readings in units of their std, times tol
+    # (so that a converged norm means both the model and the readings are matched to tolerance)
+
+    def fun(y):
+        R = model.residual(np.concatenate([q_b, y[:n]]), y[n:])
+        return np.concatenate([R[4:] / EI, meas(R[:4]) * tol])
+
+    def jac(y):
+        q = np.concatenate([q_b, y[:n]])
+        A = model.jacobian(q, y[n:], model.shape_cols)
+        B = model.force_jacobian(model.evaluate(q, y[n:]))
+        top = np.hstack([A[4:], B[4:]]) / EI
+        bottom = P @ np.hstack([A[:4], B[:4]]) * tol
+        return np.vstack([top, bottom])
+
+    r = newton.solve(fun, jac, np.concatenate([q_s, F]), scale=1.0, tol=tol, max_iter=max_iter,
+                     jacobian=A, max_time=max_time)
+    y = r.x
+    misfit = float(np.linalg.norm(meas(model.residual(np.concatenate([q_b, y[:n]]), y[n:])[:4])))
+    return y[:n], y[n:], r.jacobian, r.converged, misfit, r.iterations, r.message
+
+
+class EstimatorTracker:
+    """Estimates along a stream of readings, each warm-started from the last good one.
+
+    ``initial`` (an Estimate or Equilibrium) seeds the first step; without it the robot is assumed
+    to start unloaded at the first ``q_b``. A step that fails is reported (``converged=False``) and
+    does not replace the last good state.
+    """
+
+    def __init__(self, robot: Robot, *, method: str = "lm", frame: str = "local", variant: str = "energy",
+                 reading_std=None, gravity=None, initial=None):
+        if method not in METHODS:
+            raise InvalidInputError("method", method, f"one of {METHODS}")
+        self.robot = robot
+        self.method = method
+        self.frame = frame
+        self.variant = variant
+        self.reading_std = reading_std
+        self.gravity = gravity
+        self.last = initial
+
+    def step(self, q_b, tau_b) -> Estimate:
+        guess = self.last
+        if guess is None:
+            guess = forward(self.robot, q_b, np.zeros(3), frame=self.frame, variant=self.variant, gravity=self.gravity)
+        est = estimate(self.robot, q_b, tau_b, method=self.method, frame=self.frame, variant=self.variant,
+                       guess=guess, reading_std=self.reading_std, gravity=self.gravity)
+        if est.converged:
+            self.last = est
+        return est
