@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
+import scipy.linalg
 
 from . import newton
 from .equilibrium import Equilibrium
@@ -40,6 +41,8 @@ READINGS = ("tau_D1_N", "tau_D2_N", "tau_a1_Nm", "tau_a2_Nm")
 LEVER_ARM = 0.01  # m: default ratio of torque to force reading noise
 DEFAULT_READING_STD = np.array([0.01, 0.01, 0.01 * LEVER_ARM, 0.01 * LEVER_ARM])
 SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # tau_b = SIGN * R[:4]  (note 5.5)
+INITIAL_FORCE_STEP = 0.5  # N: trust radius of the force update, doubled after each success
+MAX_FORCE_STEP = 2.0  # N
 STEP_TOL = 1e-10  # relative size of the last force step at convergence
 OBSERVABILITY_LIMIT = 1e8  # condition number of the weighted sensitivity G beyond which F is unobservable
 
@@ -210,23 +213,42 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
 
 
 def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
-    """Constrained Gauss-Newton / Levenberg-Marquardt on (q_s, F) (module docstring)."""
+    """Constrained Gauss-Newton / Levenberg-Marquardt on (q_s, F) (module docstring).
+
+    Every trial point is first restored onto the equilibrium manifold (a few Newton corrections of
+    the shape rows at fixed F with the current factorised ``A_s``) and judged by its reading misfit
+    alone, so the iteration converges to the constrained least-squares optimum.
+    """
     t0 = time.perf_counter()
     EI = stiffness_scale(model.robot)
     meas = _measured("lm", tau_b, sigma)
     P = _reading_rows("lm", sigma)
-    penalty = 1e8
 
-    def state(q_s, F):
-        q = np.concatenate([q_b, q_s])
-        ev = model.evaluate(q, F)
+    def restore(q_s, F, lu):
+        """Project (q_s, F) onto the equilibrium manifold: chord steps, else a full forward solve."""
+        for _ in range(4):
+            ev = model.evaluate(np.concatenate([q_b, q_s]), F)
+            if not np.isfinite(ev.R).all():
+                break
+            if np.linalg.norm(ev.R[4:]) / EI <= 1e-3 * tol:  # tighter than tol: a smooth misfit
+                m = meas(ev.R[:4])
+                return q_s, ev, float(m @ m)
+            q_s = q_s - scipy.linalg.lu_solve(lu, ev.R[4:])
+        eq = forward(model.robot, q_b, F, frame=model.frame, variant=model.variant, guess=q_s if np.isfinite(q_s).all()
+                     else None, gravity=model.gravity if model.gravity.any() else None, tol=1e-3 * tol)
+        if not eq.converged:
+            return q_s, ev, np.inf
+        ev = model.evaluate(eq.q, F)
         m = meas(ev.R[:4])
-        return ev, m, float(m @ m + penalty * (ev.R[4:] @ ev.R[4:]) / EI**2)
+        return eq.q_s, ev, float(m @ m)
 
-    ev, m, phi = state(q_s, F)
+    ev = model.evaluate(np.concatenate([q_b, q_s]), F)
+    m = meas(ev.R[:4])
+    phi = float(m @ m) if np.linalg.norm(ev.R[4:]) / EI <= tol else np.inf
     B = model.force_jacobian(ev)
     exact = False
     mu = 1e-6
+    radius = INITIAL_FORCE_STEP
     for it in range(1, max_iter + 1):
         if time.perf_counter() - t0 > max_time:
             return q_s, F, A, False, float(np.linalg.norm(m)), it - 1, f"time limit of {max_time:g} s reached"
@@ -234,44 +256,53 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
             A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
             exact = True
         try:
-            lu_rhs = np.linalg.solve(A[4:], np.column_stack([ev.R[4:], B[4:]]))
-        except np.linalg.LinAlgError:
-            return q_s, F, A, False, float(np.linalg.norm(m)), it, "singular shape Jacobian"
-        u, V = -lu_rhs[:, 0], -lu_rhs[:, 1:]
+            lu = scipy.linalg.lu_factor(A[4:], check_finite=True)
+        except (ValueError, np.linalg.LinAlgError):
+            return q_s, F, A, False, float(np.linalg.norm(m)), it, "singular or non-finite shape Jacobian"
+        rhs = scipy.linalg.lu_solve(lu, np.column_stack([ev.R[4:], B[4:]]))
+        u, V = -rhs[:, 0], -rhs[:, 1:]
         G = P @ (B[:4] + A[:4] @ V)
         m0 = m + P @ (A[:4] @ u)
         H = G.T @ G
         g = G.T @ m0
         shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
-        if shape_ok and exact:
-            dF_gn = np.linalg.lstsq(G, -m0, rcond=None)[0]
-            if np.linalg.norm(dF_gn) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
-                return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged"
+        dF_gn = np.linalg.lstsq(G, -m0, rcond=None)[0]
+        if shape_ok and np.linalg.norm(dF_gn) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
+            return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged"
         accepted = False
         for _ in range(12):
             dF = -np.linalg.solve(H + mu * np.diag(np.diag(H) + 1e-30), g)
-            dq = u + V @ dF
-            ev_n, m_n, phi_n = state(q_s + dq, F + dF)
-            if np.isfinite(phi_n) and phi_n <= phi:
+            if np.linalg.norm(dF) > radius:  # trust region: stay in the basin of the current state
+                dF *= radius / np.linalg.norm(dF)
+            q_n, ev_n, phi_n = restore(q_s + u + V @ dF, F + dF, lu)
+            if np.isfinite(phi_n) and phi_n <= phi * (1.0 + 1e-12) + 1e-28:
                 accepted = True
                 break
             if not exact:
                 break
             mu *= 10.0
+            radius *= 0.5
         if not accepted:
             if exact:
+                # at the optimum the misfit only moves by round-off: accept a tiny remaining
+                # Gauss-Newton correction, fail otherwise
+                if shape_ok and np.linalg.norm(dF_gn) <= 1e3 * STEP_TOL * (1.0 + np.linalg.norm(F)):
+                    return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged (misfit at round-off)"
                 return q_s, F, A, False, float(np.linalg.norm(m)), it, "no descent with the exact Jacobian"
             A = None  # refresh, then either converge (tiny Gauss-Newton step) or descend exactly
             continue
         B_n = model.force_jacobian(ev_n)
+        dq = q_n - q_s
         # Broyden update of dR/dq_s with the force part taken exactly
-        dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
-        A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq) if dq @ dq > 0 else A
+        if dq @ dq > 0:
+            dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
+            A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
         exact = False
-        q_s, F, ev, m, phi, B = q_s + dq, F + dF, ev_n, m_n, phi_n, B_n
+        q_s, F, ev, phi, B = q_n, F + dF, ev_n, phi_n, B_n
+        m = meas(ev.R[:4])
         mu = max(mu / 10.0, 1e-12)
-        shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
-        if shape_ok and (np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)) or np.linalg.norm(m) <= 1e-10):
+        radius = min(2.0 * radius, MAX_FORCE_STEP)
+        if np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)) or np.linalg.norm(m) <= 1e-10:
             return q_s, F, A, True, float(np.linalg.norm(m)), it, "converged"
     return q_s, F, A, False, float(np.linalg.norm(m)), max_iter, f"no convergence in {max_iter} iterations"
 

@@ -91,9 +91,16 @@ class _Rod:
         return cls(tube.bending_stiffness, tube.torsional_stiffness, tube.mass_per_length, tube.length,
                    tube.precurvature)
 
-    def k(self, X: float) -> np.ndarray:
-        """Precurvature ``[k_y, k_z]`` at the material point ``X`` (body frame)."""
-        return self.precurvature.vector(X)
+    def curved(self, X: float) -> bool:
+        """Whether ``X`` lies in the precurved part (past the straight proximal length)."""
+        return X >= self.precurvature.straight_length
+
+    def k(self, X: float, curved: bool) -> np.ndarray:
+        """Precurvature ``[k_y, k_z]`` at ``X`` (body frame), continued smoothly from the part named by
+        ``curved`` so that the integrator never sees the jump at the start of the precurved part."""
+        if not curved:
+            return np.zeros(2)
+        return self.precurvature.vector(max(X, self.precurvature.straight_length))
 
     def stored_guide_energy(self, D: float) -> float:
         """``1/2 EI int_0^D |k^o(X)|^2 dX`` by Gauss-Legendre, split where the precurved part starts."""
@@ -200,13 +207,13 @@ def _common_rates(Y, R, u, weight, gravity):
     return dY
 
 
-def _rhs_overlap(s, y, cfg: _Config, gravity):
+def _rhs_overlap(s, y, cfg: _Config, gravity, curved):
     """Section A: (K), (B), (O), (T) with tube 0's frame as the backbone frame."""
     Y = y.reshape(_N_OVERLAP, -1)
     R = Y[3:12].reshape(3, 3, -1)
     m1x, theta = Y[20], Y[21]
     o, i = cfg.outer, cfg.inner
-    k0, k1 = o.k(s + cfg.D1), i.k(s + cfg.D2)
+    k0, k1 = o.k(s + cfg.D1, curved[0]), i.k(s + cfg.D2, curved[1])
     c, sn = np.cos(theta), np.sin(theta)
     mb = np.einsum("ijb,ib->jb", R, Y[15:18])
     # (O): shared bending curvature in tube 0's frame; tube 1's precurvature rotated into it.
@@ -225,12 +232,12 @@ def _rhs_overlap(s, y, cfg: _Config, gravity):
     return _finite(dY)
 
 
-def _rhs_alone(s, y, cfg: _Config, gravity):
+def _rhs_alone(s, y, cfg: _Config, gravity, curved):
     """Section B: (K), (B), (C) for the inner tube alone, in its own frame."""
     Y = y.reshape(_N_ALONE, -1)
     R = Y[3:12].reshape(3, 3, -1)
     i = cfg.inner
-    k1 = i.k(s + cfg.D2)
+    k1 = i.k(s + cfg.D2, curved[1])
     mb = np.einsum("ijb,ib->jb", R, Y[15:18])
     u = np.array([mb[0] / i.GJ, mb[1] / i.EI + k1[0], mb[2] / i.EI + k1[1]])
     dY = _common_rates(Y, R, u, i.rho_a, gravity)
@@ -276,9 +283,11 @@ def _integrate(fun, a, b, kinks, Y, cfg, loads, rtol, dense, pieces):
     (the rates jump there). Appends the solve_ivp results to ``pieces``; failure gives a NaN state."""
     knots = [a] + sorted(t for t in kinks if a < t < b) + [b]
     for t0, t1 in zip(knots[:-1], knots[1:]):
+        mid = 0.5 * (t0 + t1)
+        curved = (cfg.outer.curved(mid + cfg.D1), cfg.inner.curved(mid + cfg.D2))
         try:
             sol = solve_ivp(fun, (t0, t1), Y.ravel(), method="DOP853", rtol=rtol, atol=1e-3 * rtol,
-                            args=(cfg, loads.gravity), dense_output=dense)
+                            args=(cfg, loads.gravity, curved), dense_output=dense)
         except _Diverged:
             return np.full_like(Y, np.nan)
         if sol.status != 0:

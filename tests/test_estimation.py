@@ -1,0 +1,92 @@
+"""Estimation of the tip force and shape from actuation readings alone (seed III-B)."""
+
+import numpy as np
+import pytest
+
+import ctr_fmu
+from ctr_fmu import InvalidInputError
+
+from conftest import TABLE2_Q_B
+
+Q_B = np.array([0.04, 0.08, 0.2, -0.3])
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("frame", ["local", "spatial"])
+def test_noise_free_round_trip(robot, seed, frame):
+    F = np.random.default_rng(seed).uniform(-2.0, 2.0, 3)
+    eq = ctr_fmu.forward(robot, Q_B, F, frame=frame)
+    est = ctr_fmu.estimate(robot, Q_B, eq.tau_b, frame=frame)
+    assert est.converged, est.message
+    assert np.abs(est.tip_force - F).max() < 1e-6
+    assert np.abs(est.equilibrium.tip_position - eq.tip_position).max() < 1e-6
+    assert est.residual_norm < 1e-6 and est.observable
+
+
+def test_summed_method_follows_a_quasi_static_history(robot):
+    """Slow force ramp while the tubes move: warm-started friction-free estimates track it exactly."""
+    tracker = ctr_fmu.EstimatorTracker(robot, method="summed")
+    eq = None
+    worst_F, worst_tip = 0.0, 0.0
+    for k in range(25):
+        s = k / 24
+        q_b = TABLE2_Q_B + np.array([0.01 * s, 0.005 * s, 0.4 * s, -0.2 * s])
+        F = np.array([1.0, -0.8, 0.6]) * s
+        eq = ctr_fmu.forward(robot, q_b, F, guess=eq)
+        # friction between the tubes corrupts tau_D1 and tau_D2 individually, not their sum
+        tau = eq.tau_b + np.array([0.3, -0.3, 0.0, 0.0])
+        est = tracker.step(q_b, tau)
+        assert est.converged, (k, est.message)
+        worst_F = max(worst_F, np.abs(est.tip_force - F).max())
+        worst_tip = max(worst_tip, np.abs(est.equilibrium.tip_position - eq.tip_position).max())
+    assert worst_F < 1e-6 and worst_tip < 1e-6
+
+
+def test_summed_method_without_warm_start_says_so(robot):
+    eq = ctr_fmu.forward(robot, Q_B, [0.5, 0.2, -0.4])
+    with pytest.raises(InvalidInputError, match="guess"):
+        ctr_fmu.estimate(robot, Q_B, eq.tau_b, method="summed")
+
+
+def test_predicted_std_matches_monte_carlo_spread(robot):
+    """First-order covariance against the empirical spread of noisy estimates (within 20 %)."""
+    F = np.array([0.8, -0.5, 0.4])
+    eq = ctr_fmu.forward(robot, Q_B, F)
+    sigma = np.array([0.02, 0.02, 2e-4, 2e-4])
+    rng = np.random.default_rng(7)
+    est0 = ctr_fmu.estimate(robot, Q_B, eq.tau_b, reading_std=sigma)
+    samples = []
+    for _ in range(120):
+        noisy = eq.tau_b + rng.normal(size=4) * sigma
+        est = ctr_fmu.estimate(robot, Q_B, noisy, reading_std=sigma, guess=est0)
+        assert est.converged
+        samples.append(est.tip_force)
+    spread = np.std(samples, axis=0, ddof=1)
+    assert np.all(np.abs(spread / est0.std - 1.0) < 0.2), (spread, est0.std)
+
+
+def test_unobservable_force_is_flagged(robot):
+    """Straight tubes on the insertion axis: lateral tip forces do not reach the readings to first order."""
+    from dataclasses import replace
+
+    straight = replace(robot, tubes=tuple(replace(t, precurvature=ctr_fmu.Precurvature()) for t in robot.tubes))
+    eq = ctr_fmu.forward(straight, TABLE2_Q_B, [0.3, 0.0, 0.0])
+    est = ctr_fmu.estimate(straight, TABLE2_Q_B, eq.tau_b)
+    assert not est.observable and not np.all(np.isfinite(est.std))
+    # the precurved robot sees every component
+    eq = ctr_fmu.forward(robot, TABLE2_Q_B, [0.3, 0.0, 0.0])
+    assert ctr_fmu.estimate(robot, TABLE2_Q_B, eq.tau_b).observable
+
+
+@pytest.mark.parametrize("tau_b, field", [([0.0, 1.0, np.nan, 0.0], "tau_b[2]"), ([0.0, 1.0, 0.0], "tau_b")])
+def test_bad_readings(robot, tau_b, field):
+    with pytest.raises(InvalidInputError) as err:
+        ctr_fmu.estimate(robot, Q_B, tau_b)
+    assert err.value.field == field
+
+
+def test_infeasible_base_kinematics_and_method(robot):
+    with pytest.raises(InvalidInputError, match="D1"):
+        ctr_fmu.estimate(robot, [0.3, 0.35, 0, 0], [0, 0, 0, 0])
+    with pytest.raises(InvalidInputError, match="method"):
+        ctr_fmu.estimate(robot, Q_B, [0, 0, 0, 0], method="fsolve")
