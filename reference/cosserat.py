@@ -559,7 +559,7 @@ class CosseratResult:
     toward the orifice) and base torques about +x. ``converged`` and ``residual_norm`` (worst (BC)
     residual over the main and the finite-difference solves) cover every equilibrium used;
     ``iterations`` counts the batched shooting integrations. If not converged, the fields hold the
-    last iterate and ``tau_D`` is NaN where it could not be computed.
+    last iterate, and ``tau_D`` the last unconfirmed difference quotient (NaN if there is none).
     """
 
     q_b: np.ndarray

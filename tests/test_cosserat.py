@@ -1,12 +1,15 @@
 """Checks of the Cosserat reference (:mod:`reference.cosserat`) against results independent of it.
 
 (a) unloaded planar closed form (shape, tip frame, energy); (b) balance of the base torques with the
-external moment about the insertion axis; (c) insertion forces against the planar unloaded closed form
-derived below; (d) envelope identity tau_b = [-dPi/dD, +dPi/da] by a second difference scheme;
-(e) input validation; (f) axial (configurational) force balance at the orifice; plus invariance under a
-common base rotation and follower/spatial load consistency.
+external moment about the insertion axis (with gravity too); (c) insertion forces against the planar
+unloaded closed form derived below; (d) envelope identity tau_b = [-dPi/dD, +dPi/da] by a second
+difference scheme, also for non-coplanar precurvatures with straight proximal parts; (e) input
+validation; (f) axial (configurational, Eshelby-type) force balance at the orifice, including a large
+follower load solved by continuation; plus invariance under a common base rotation and follower/spatial
+load consistency.
 """
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +19,7 @@ from scipy.integrate import quad
 
 from ctr_fmu.description import load_robot
 from ctr_fmu.errors import InvalidInputError
+from ctr_fmu.robot import Precurvature
 from reference.cosserat import equilibrium, forward
 
 ROBOT = load_robot(Path(__file__).resolve().parents[1] / "models" / "table1.toml")
@@ -35,6 +39,10 @@ def kappa(tube) -> Polynomial:
 
 
 K1, K2 = kappa(OUTER), kappa(INNER)
+
+# Non-coplanar precurvatures with straight proximal parts (jumps of k^o at X = straight_length).
+SKEW = replace(ROBOT, tubes=(replace(OUTER, precurvature=Precurvature((8.0, -5.0), 0.05, 0.3)),
+                             replace(INNER, precurvature=Precurvature((4.0, 3.0, 10.0), 0.12, -0.7))))
 
 
 @pytest.fixture(scope="module")
@@ -168,15 +176,16 @@ def test_table2_unloaded_insertion_forces(table2):
 
 # ---------------------------------------------------------------- (d) envelope identity
 
-def test_envelope_identity_spatial_force():
+@pytest.mark.parametrize("robot, q", [(ROBOT, [0.03, 0.07, 0.5, -0.8]), (SKEW, [0.03, 0.09, 0.4, 1.2])])
+def test_envelope_identity_spatial_force(robot, q):
     """tau_b = [-dPi/dD1, -dPi/dD2, +dPi/da1, +dPi/da2], Pi = E - f . r_tip, by second-order central
-    differences (step 1e-4) over re-solved equilibria (the model uses a fourth-order 1e-3 stencil)."""
-    q, f = np.array([0.03, 0.07, 0.5, -0.8]), np.array([0.3, 0.6, -0.4])
-    res = forward(ROBOT, q, f, frame="spatial")
+    differences (step 1e-4) over re-solved equilibria (the model uses fourth-order quotients)."""
+    q, f = np.array(q), np.array([0.3, 0.6, -0.4])
+    res = forward(robot, q, f, frame="spatial")
     assert res.converged
 
     def potential(qq):
-        eq = equilibrium(ROBOT, qq, f, frame="spatial")
+        eq = equilibrium(robot, qq, f, frame="spatial")
         assert eq.converged
         return eq.energy - f @ eq.tip_position
 
@@ -209,30 +218,57 @@ def test_invalid_input_raises(kwargs):
 
 # ---------------------------------------------------------------- (f) axial balance at the orifice
 
-def orifice_bending(res, m0):
+def orifice_bending(robot, res, m0):
     """Shared bending curvature just outside the orifice from the total moment m0 there: the tube
     rolls at the orifice follow from the guide torsion m_jx = -tau_aj, psi_j = a_j + D_j m_jx / GJ_j,
     and the bending balance m_b = sum_j EI_j (u_b - k_j^o) in tube 1's frame (tube 2's precurvature
     rotated by the relative roll)."""
+    outer, inner = robot.tubes
     D1, D2, a1, a2 = res.q_b
-    psi1, psi2 = a1 - D1 * res.tau_b[2] / GJ1, a2 - D2 * res.tau_b[3] / GJ2
+    psi1 = a1 - D1 * res.tau_b[2] / outer.torsional_stiffness
+    psi2 = a2 - D2 * res.tau_b[3] / inner.torsional_stiffness
     c, s = np.cos(psi1), np.sin(psi1)
     m_b = np.array([c * m0[1] + s * m0[2], -s * m0[1] + c * m0[2]])
     th = psi2 - psi1
-    k2 = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]) @ INNER.precurvature.vector(D2)
-    return (m_b + EI1 * OUTER.precurvature.vector(D1) + EI2 * k2) / (EI1 + EI2)
+    k2 = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]]) @ inner.precurvature.vector(D2)
+    EI = outer.bending_stiffness + inner.bending_stiffness
+    return (m_b + outer.bending_stiffness * outer.precurvature.vector(D1) + inner.bending_stiffness * k2) / EI
+
+
+def axial_balance(robot, res, f_s):
+    """Common retraction of both tubes (Eshelby balance through the frictionless sleeve): material
+    entering the guide is straightened, so tau_D1 + tau_D2 = -n(0) . e_x - 1/2 (EI1 + EI2) |u_b(0+)|^2,
+    with n(0) = f_s and m(0) = r_tip x f_s (no distributed load). Returns (model, balance)."""
+    u_b = orifice_bending(robot, res, np.cross(res.tip_position, f_s))
+    EI = robot.outer.bending_stiffness + robot.inner.bending_stiffness
+    return res.tau_b[0] + res.tau_b[1], -f_s[0] - 0.5 * EI * u_b @ u_b
 
 
 @pytest.mark.parametrize("F", TABLE2_FORCES)
 def test_axial_force_balance_at_orifice(table2, F):
-    """Common retraction of both tubes (Eshelby balance through the frictionless sleeve): material
-    entering the guide is straightened, so tau_D1 + tau_D2 = -n(0) . e_x - 1/2 (EI1 + EI2) |u_b(0+)|^2,
-    with n(0) = f_s and m(0) = r_tip x f_s (no distributed load)."""
     res = table2[F]
+    model, balance = axial_balance(ROBOT, res, spatial_force(res, F))
+    assert model == pytest.approx(balance, abs=1e-8)
+
+
+def test_axial_force_balance_skew_robot():
+    f = np.array([-0.4, 0.2, 0.5])
+    res = forward(SKEW, [0.06, 0.11, -0.3, 0.9], f, frame="spatial")
+    assert res.converged
+    model, balance = axial_balance(SKEW, res, f)
+    assert model == pytest.approx(balance, abs=1e-8)
+
+
+def test_large_follower_force_uses_continuation():
+    """5 N lateral follower force: solved by load continuation; tau_D near a fold of the frozen-load
+    branch (the difference step shrinks); both balances still hold."""
+    F = np.array([0.0, 5.0, 0.0])
+    res = forward(ROBOT, Q_TABLE2, F)
+    assert res.converged and res.residual_norm < 1e-8
     f_s = spatial_force(res, F)
-    u_b = orifice_bending(res, np.cross(res.tip_position, f_s))
-    expected = -f_s[0] - 0.5 * (EI1 + EI2) * u_b @ u_b
-    assert res.tau_b[0] + res.tau_b[1] == pytest.approx(expected, abs=1e-8)
+    model, balance = axial_balance(ROBOT, res, f_s)
+    assert model == pytest.approx(balance, abs=1e-6)
+    assert res.tau_b[2] + res.tau_b[3] == pytest.approx(-np.cross(res.tip_position, f_s)[0], abs=1e-10)
 
 
 # ---------------------------------------------------------------- invariances
