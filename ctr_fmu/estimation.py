@@ -32,7 +32,7 @@ import scipy.linalg
 from . import newton
 from .equilibrium import Equilibrium
 from .errors import InvalidInputError
-from .forward import TOL, forward, make_equilibrium, static_model, stiffness_scale, _gravity_key
+from .forward import TOL, _gravity_key, forward, make_equilibrium, solve_shape, static_model, stiffness_scale
 from .residual import StaticModel, check_vector
 from .robot import Robot, validate_q_b
 
@@ -44,7 +44,11 @@ SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # tau_b = SIGN * R[:4]  (note 5.5)
 INITIAL_FORCE_STEP = 0.5  # N: trust radius of the force update, doubled after each success
 MAX_FORCE_STEP = 2.0  # N
 STEP_TOL = 1e-10  # relative size of the last force step at convergence
-OBSERVABILITY_LIMIT = 1e8  # condition number of the weighted sensitivity G beyond which F is unobservable
+OBSERVABILITY_LIMIT = 1e8
+MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
+MULTISTART_ITERATIONS = 40  # iteration budget of each extra start
+EXACT_FIT = 1e-6  # weighted misfit below which the readings are reproduced (noise-free data)
+CONSISTENCY_LIMIT = 6.0  # weighted misfit (in reading_std units) beyond which readings and model disagree  # condition number of the weighted sensitivity G beyond which F is unobservable
 
 
 @dataclass(frozen=True)
@@ -67,6 +71,12 @@ class Estimate:
     reading_std: np.ndarray
     message: str = ""
     jacobian: np.ndarray = field(default=None, repr=False)
+    alternatives: tuple = ()
+
+    @property
+    def unique(self) -> bool:
+        """False when a cold estimate found other forces that fit the readings within noise."""
+        return not self.alternatives
 
     @cached_property
     def sensitivity(self) -> np.ndarray:
@@ -200,16 +210,77 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
     sigma = _readings_std(reading_std)
     model = static_model(robot, frame, variant, _gravity_key(gravity))
     q_s, F, A = _start(robot, q_b, guess, model, method)
-    solve = _solve_lm if method == "lm" else _solve_summed
-    q_s, F, A, converged, norm, it, msg = solve(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+    alternatives = []
+    if method == "summed":
+        q_s, F, A, converged, norm, it, msg = _solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter,
+                                                            max_time)
+    elif guess is None:
+        (q_s, F, A, converged, norm, it, msg), alternatives = _multistart(model, q_b, q_s, tau_b, sigma, tol,
+                                                                          max_iter, max_time)
+    else:
+        q_s, F, A, converged, norm, it, msg = _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+    if converged and norm > CONSISTENCY_LIMIT:
+        converged = False
+        msg = (f"readings inconsistent with the model: weighted misfit {norm:.3g} > {CONSISTENCY_LIMIT:g} "
+               "(a spurious local minimum, a wrong reading_std, or unmodelled loads)")
     q = np.concatenate([q_b, q_s])
     ev = model.evaluate(q, F)
     shape_norm = float(np.linalg.norm(ev.R[4:])) / stiffness_scale(robot)
     converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
     shape_jac = None if A is None else (A[4:] if method == "lm" else A[:-3, :-3] * stiffness_scale(robot))
     eq = make_equilibrium(model, q_b, q_s, F, ev, converged, shape_norm, it, msg, shape_jac)
+    if alternatives:
+        msg += (f"; {len(alternatives)} other force(s) explain the readings within {CONSISTENCY_LIMIT:g} reading_std:"
+                " not unique at this noise level")
     return Estimate(tip_force=F.copy(), frame=frame, method=method, equilibrium=eq, converged=converged,
-                    residual_norm=float(norm), iterations=int(it), reading_std=sigma, message=msg, jacobian=A)
+                    residual_norm=float(norm), iterations=int(it), reading_std=sigma, message=msg, jacobian=A,
+                    alternatives=tuple(np.array(a) for a in alternatives))
+
+
+def _start_and_solve(model, q_b, q_s0, F0, tau_b, sigma, tol, max_iter, left):
+    """One start of :func:`_multistart`: the equilibrium under F0, then Levenberg-Marquardt."""
+    if left <= 0:
+        return None
+    q_start = q_s0
+    if F0.any():
+        eq = forward(model.robot, q_b, F0, frame=model.frame, variant=model.variant,
+                     gravity=model.gravity if model.gravity.any() else None)
+        if not eq.converged:
+            return None
+        q_start = eq.q_s
+    return _solve_lm(model, q_b, q_start, F0, None, tau_b, sigma, tol, max_iter, left)
+
+
+def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
+    """Cold start: Levenberg-Marquardt from the unloaded state and from equilibria loaded along the
+    readings' weakest force direction; the smallest misfit wins.
+
+    Far from the unloaded state (large follower loads) the misfit has spurious local minima along
+    the force direction the readings see least; starting on both sides of it finds the basin of
+    the true solution. Returns the best solution and the forces of the other consistent ones.
+    """
+    t0 = time.perf_counter()
+    weak = np.linalg.svd(_sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2][-1]
+    starts = [np.zeros(3)] + [c * weak for c in MULTISTART_FORCES]
+    results, total = [], 0
+    with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
+        for k, F0 in enumerate(starts):
+            budget = max_iter if k == 0 else min(max_iter, MULTISTART_ITERATIONS)
+            r = _start_and_solve(model, q_b, q_s0, F0, tau_b, sigma, tol, budget, max_time - (time.perf_counter() - t0))
+            if r is None:
+                continue
+            total += r[5]
+            results.append(r)
+            if r[3] and r[4] <= EXACT_FIT:
+                break
+    good = [r for r in results if r[3]]
+    if not good:
+        best = min(results, key=lambda r: r[4]) if results else (q_s0, np.zeros(3), None, False, np.inf, 0, "")
+        return (*best[:3], False, best[4], total, f"no start converged: {best[6]}"), []
+    best = min(good, key=lambda r: r[4])
+    others = [r[1] for r in good if r is not best and r[4] <= CONSISTENCY_LIMIT
+              and np.linalg.norm(r[1] - best[1]) > 1e-3 * (1.0 + np.linalg.norm(best[1]))]
+    return (*best[:3], True, best[4], total, best[6]), others
 
 
 def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
@@ -225,7 +296,7 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
     P = _reading_rows("lm", sigma)
 
     def restore(q_s, F, lu):
-        """Project (q_s, F) onto the equilibrium manifold: chord steps, else a full forward solve."""
+        """Project (q_s, F) onto the equilibrium manifold: chord steps, else quasi-Newton steps."""
         for _ in range(4):
             ev = model.evaluate(np.concatenate([q_b, q_s]), F)
             if not np.isfinite(ev.R).all():
@@ -234,13 +305,14 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
                 m = meas(ev.R[:4])
                 return q_s, ev, float(m @ m)
             q_s = q_s - scipy.linalg.lu_solve(lu, ev.R[4:])
-        eq = forward(model.robot, q_b, F, frame=model.frame, variant=model.variant, guess=q_s if np.isfinite(q_s).all()
-                     else None, gravity=model.gravity if model.gravity.any() else None, tol=1e-3 * tol)
-        if not eq.converged:
+        if not np.isfinite(q_s).all():
             return q_s, ev, np.inf
-        ev = model.evaluate(eq.q, F)
+        r = solve_shape(model, q_b, F, q_s, A_shape[0], tol=1e-3 * tol, max_iter=30)
+        if not r.converged:
+            return q_s, ev, np.inf
+        ev = model.evaluate(np.concatenate([q_b, r.x]), F)
         m = meas(ev.R[:4])
-        return eq.q_s, ev, float(m @ m)
+        return r.x, ev, float(m @ m)
 
     ev = model.evaluate(np.concatenate([q_b, q_s]), F)
     m = meas(ev.R[:4])
@@ -249,12 +321,14 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
     exact = False
     mu = 1e-6
     radius = INITIAL_FORCE_STEP
+    A_shape = [None]  # the current shape Jacobian, shared with restore()
     for it in range(1, max_iter + 1):
         if time.perf_counter() - t0 > max_time:
             return q_s, F, A, False, float(np.linalg.norm(m)), it - 1, f"time limit of {max_time:g} s reached"
         if A is None:
             A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
             exact = True
+        A_shape[0] = A[4:]
         try:
             lu = scipy.linalg.lu_factor(A[4:], check_finite=True)
         except (ValueError, np.linalg.LinAlgError):
@@ -298,11 +372,13 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
             dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
             A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
         exact = False
+        stalled = phi - phi_n <= 1e-12 * phi  # the misfit no longer moves beyond round-off
         q_s, F, ev, phi, B = q_n, F + dF, ev_n, phi_n, B_n
         m = meas(ev.R[:4])
         mu = max(mu / 10.0, 1e-12)
         radius = min(2.0 * radius, MAX_FORCE_STEP)
-        if np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)) or np.linalg.norm(m) <= 1e-10:
+        step = np.linalg.norm(dF) / (1.0 + np.linalg.norm(F))
+        if step <= STEP_TOL or np.linalg.norm(m) <= 1e-10 or (stalled and step <= 1e3 * STEP_TOL):
             return q_s, F, A, True, float(np.linalg.norm(m)), it, "converged"
     return q_s, F, A, False, float(np.linalg.norm(m)), max_iter, f"no convergence in {max_iter} iterations"
 

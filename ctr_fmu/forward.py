@@ -108,18 +108,11 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     force = check_vector("tip_force", tip_force, 3)
     model = static_model(robot, frame, variant, _gravity_key(gravity))
     n = model.nq - 4
-    scale = stiffness_scale(robot)
     cols = model.shape_cols
     total = {"it": 0}
 
     def attempt(lam, x0, B):
-        def fun(x):
-            return model.residual(np.concatenate([q_b, x]), force, lam)[4:]
-
-        def jac(x):
-            return model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :]
-
-        r = newton.solve(fun, jac, x0, scale=scale, tol=tol, max_iter=max_iter, jacobian=B, max_time=max_time)
+        r = solve_shape(model, q_b, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=max_time)
         total["it"] += r.iterations
         return r
 
@@ -131,6 +124,21 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         result = _ramp(attempt, unloaded_guess(robot, q_b), B,
                        lambda lam, x: model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :])
     return _equilibrium(model, robot, q_b, force, frame, variant, result, total["it"])
+
+
+def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
+                max_iter: int = 50, max_time: float = 30.0) -> newton.NewtonResult:
+    """Newton solve of the n shape rows at fixed ``q_b`` and load (no ramping), from ``x0``."""
+    cols = model.shape_cols
+
+    def fun(x):
+        return model.residual(np.concatenate([q_b, x]), force, load_scale)[4:]
+
+    def jac(x):
+        return model.jacobian(np.concatenate([q_b, x]), force, cols, load_scale)[4:, :]
+
+    return newton.solve(fun, jac, x0, scale=stiffness_scale(model.robot), tol=tol, max_iter=max_iter,
+                        jacobian=jacobian, max_time=max_time)
 
 
 def _ramp(attempt, x_start, B, exact_jacobian):

@@ -1,0 +1,210 @@
+"""Command line of the co-simulation: ``ctr-fmu build-fmu`` and ``ctr-fmu cosim``.
+
+``build-fmu`` writes ``CtrEstimator.fmu`` or ``CtrRobot.fmu``. ``cosim`` runs a scenario file
+(``models/scenario-palpate.toml``): the robot unit, the soft sphere and the estimator unit under
+the :class:`~ctr_fmu.cosim.master.Master`, then writes every logged signal to a CSV and the true
+(robot input) against the estimated tip force to a PNG. Units are converted here, at the edge.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..description import tomllib
+from ..environment import SoftSphere
+from ..errors import InvalidInputError, check_finite
+from .components import Component, EnvironmentUnit, EstimatorUnit, RobotUnit
+from .master import ALGORITHMS, FAULT_POLICIES, CosimResult, Master
+from .variables import Q_B, TAU_B, TIP_FORCE, TIP_POSITION
+
+MODELS = Path(__file__).resolve().parents[2] / "models"
+_TOP_KEYS = {"name", "robot", "step_s", "stop_time_s", "algorithm", "method", "shape_samples", "on_fault",
+             "retries", "trajectory", "sphere"}
+_TRAJECTORY = (("d1_mm", 1e-3), ("d2_mm", 1e-3), ("a1_deg", math.pi / 180), ("a2_deg", math.pi / 180))
+_SPHERE_KEYS = {"centre_mm", "radius_mm", "force_coefficients_n_per_m_i"}
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A palpation scenario in SI units: waypoints ``times`` (s) and ``q_b`` rows (m, rad)."""
+
+    name: str
+    robot_file: Path
+    step: float
+    stop_time: float
+    algorithm: str
+    method: str
+    shape_samples: int
+    on_fault: str
+    retries: int
+    times: tuple[float, ...]
+    q_b: tuple[tuple[float, float, float, float], ...]
+    sphere: SoftSphere
+
+    def q_b_signal(self, j: int):
+        """``t -> q_b[j](t)``, linear between the waypoints and held outside them."""
+        column = np.array([row[j] for row in self.q_b])
+        return lambda t: float(np.interp(t, self.times, column))
+
+
+def _numbers(table: dict, key: str, where: str, scale: float = 1.0) -> tuple[float, ...]:
+    if key not in table:
+        raise InvalidInputError(f"{where}.{key}", "(missing)", "present")
+    values = table[key] if isinstance(table[key], list) else [table[key]]
+    return tuple(check_finite(f"{where}.{key}[{i}]", v) * scale for i, v in enumerate(values))
+
+
+def _choice(table: dict, key: str, options, default):
+    value = table.get(key, default)
+    if value not in options:
+        raise InvalidInputError(f"scenario.{key}", value, f"one of {tuple(options)}")
+    return value
+
+
+def load_scenario(path) -> Scenario:
+    """Read a scenario file (unit-suffixed keys, see ``models/scenario-palpate.toml``)."""
+    path = Path(path)
+    with path.open("rb") as f:
+        data = tomllib.load(f)
+    extra = sorted(set(data) - _TOP_KEYS)
+    if extra:
+        raise InvalidInputError(f"scenario.{extra[0]}", "(unknown key)", f"one of {sorted(_TOP_KEYS)}")
+    trajectory, sphere = data.get("trajectory", {}), data.get("sphere", {})
+    extra = sorted(set(trajectory) - {"time_s"} - {k for k, _ in _TRAJECTORY}) + sorted(set(sphere) - _SPHERE_KEYS)
+    if extra:
+        raise InvalidInputError(f"scenario.{extra[0]}", "(unknown key)", "a key of the example scenario")
+    times = _numbers(trajectory, "time_s", "scenario.trajectory")
+    columns = [_numbers(trajectory, key, "scenario.trajectory", scale) for key, scale in _TRAJECTORY]
+    if any(len(c) != len(times) for c in columns) or any(b <= a for a, b in zip(times, times[1:])):
+        raise InvalidInputError("scenario.trajectory", "(waypoints)",
+                                "increasing time_s and one value per time in each of d1_mm, d2_mm, a1_deg, a2_deg")
+    step = _numbers(data, "step_s", "scenario")[0]
+    stop_time = _numbers(data, "stop_time_s", "scenario")[0]
+    samples = data.get("shape_samples", 20)
+    if not isinstance(samples, int) or samples < 2:
+        raise InvalidInputError("scenario.shape_samples", samples, "an integer >= 2")
+    retries = data.get("retries", 0)
+    if not isinstance(retries, int) or retries < 0:
+        raise InvalidInputError("scenario.retries", retries, "an integer >= 0")
+    if not step > 0 or not stop_time > 0:
+        raise InvalidInputError("scenario.step_s", step, "> 0, with stop_time_s > 0")
+    return Scenario(
+        name=str(data.get("name", path.stem)), robot_file=path.parent / data.get("robot", "table1.toml"),
+        step=step, stop_time=stop_time, algorithm=_choice(data, "algorithm", ALGORITHMS, "gauss-seidel"),
+        method=_choice(data, "method", ("lm", "summed"), "lm"), shape_samples=samples,
+        on_fault=_choice(data, "on_fault", FAULT_POLICIES, "stop"), retries=retries, times=times,
+        q_b=tuple(zip(*columns)),
+        sphere=SoftSphere(centre=_numbers(sphere, "centre_mm", "scenario.sphere", 1e-3),
+                          radius=_numbers(sphere, "radius_mm", "scenario.sphere", 1e-3)[0],
+                          coefficients=_numbers(sphere, "force_coefficients_n_per_m_i", "scenario.sphere")))
+
+
+def scenario_master(scenario: Scenario, fmu_dir=None) -> Master:
+    """The master of a scenario: robot -> environment -> estimator, all tip forces spatial.
+
+    With ``fmu_dir`` (holding ``CtrRobot.fmu`` and ``CtrEstimator.fmu`` built with the scenario's
+    robot and shape samples, which they ship) the two model units are the FMUs, else the in-process
+    components.
+    """
+    m = Master(scenario.step, algorithm=scenario.algorithm, on_fault=scenario.on_fault, retries=scenario.retries)
+    robot_file, n = scenario.robot_file.resolve(), scenario.shape_samples
+    if fmu_dir is None:
+        m.add_component("robot", Component(RobotUnit(robot_file, n)), {"frame": "spatial"})
+    else:
+        m.add_fmu("robot", Path(fmu_dir) / "CtrRobot.fmu", {"frame": "spatial"})
+    m.add_component("environment", Component(EnvironmentUnit(scenario.sphere)))
+    parameters = {"frame": "spatial", "method": scenario.method}
+    if fmu_dir is None:
+        m.add_component("estimator", Component(EstimatorUnit(robot_file, n)), parameters)
+    else:
+        m.add_fmu("estimator", Path(fmu_dir) / "CtrEstimator.fmu", parameters)
+    for j, (name, _, _) in enumerate(Q_B):
+        m.set_input("robot", name, scenario.q_b_signal(j))
+        m.set_input("estimator", name, scenario.q_b_signal(j))
+    m.connect("robot", "environment", [name for name, _, _ in TIP_POSITION])
+    m.connect("environment", "robot", [name for name, _, _ in TIP_FORCE])
+    m.connect("robot", "estimator", [name for name, _, _ in TAU_B])
+    return m
+
+
+def plot_forces(result: CosimResult, path, title: str) -> Path:
+    """True (the robot's input) and estimated tip force, per spatial component, against time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    for c, color in zip("xyz", ("tab:blue", "tab:orange", "tab:green")):
+        true, est = result[f"robot.tip_force_{c}_N"], result[f"estimator.tip_force_{c}_N"]
+        axes[0].plot(result.time, true, color=color, lw=2.5, alpha=0.5, label=f"true F{c}")
+        axes[0].plot(result.time, est, color=color, ls="--", lw=1.2, label=f"estimated F{c}")
+        axes[1].semilogy(result.time, np.abs(est - true) + 1e-18, color=color, label=f"|error F{c}|")
+    axes[0].set_ylabel("tip force (N, spatial)")
+    axes[0].set_title(title)
+    axes[0].legend(ncol=2, fontsize=8)
+    axes[1].set_ylabel("|error| (N)")
+    axes[1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def cmd_build_fmu(args) -> int:
+    from .fmu import build_fmu
+
+    path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples)
+    print(path)
+    return 0
+
+
+def cmd_cosim(args) -> int:
+    scenario = load_scenario(args.scenario)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="ctr_fmu_cosim_") as tmp:
+        fmu_dir = None
+        if args.fmu:
+            from .fmu import build_fmu
+
+            fmu_dir = Path(tmp)
+            for unit in ("robot", "estimator"):
+                build_fmu(unit, scenario.robot_file, fmu_dir, shape_samples=scenario.shape_samples)
+        result = scenario_master(scenario, fmu_dir).run(0.0, scenario.stop_time)
+    csv_path = result.to_csv(out / f"{scenario.name}.csv")
+    face = "FMUs" if args.fmu else "Python components"
+    png_path = plot_forces(result, out / f"{scenario.name}.png",
+                           f"{scenario.name}: true vs estimated tip force ({scenario.algorithm}, {face})")
+    error = max(float(np.max(np.abs(result[f"estimator.tip_force_{c}_N"] - result[f"robot.tip_force_{c}_N"])))
+                for c in "xyz") if len(result.time) else math.nan
+    peak = float(np.max(np.linalg.norm(np.column_stack([result[f"robot.tip_force_{c}_N"] for c in "xyz"]), axis=1))) \
+        if len(result.time) else math.nan
+    print(f"{scenario.name}: {len(result.time) - 1} steps of {scenario.step:g} s ({scenario.algorithm}, {face}), "
+          f"peak contact force {peak:.4f} N, max |estimated - true| {error:.2e} N")
+    for fault in result.faults:
+        print(f"fault: {fault}", file=sys.stderr)
+    print(f"signals written to {csv_path}, plot to {png_path}", file=sys.stderr)
+    return 0 if result.completed and not result.faults else 1
+
+
+def add_parsers(subparsers) -> None:
+    """Register ``build-fmu`` and ``cosim`` on the ``ctr-fmu`` argument parser's subparsers."""
+    p = subparsers.add_parser("build-fmu", help="build the estimator or robot unit as an FMI 2.0 co-simulation FMU")
+    p.add_argument("--unit", choices=("estimator", "robot"), required=True)
+    p.add_argument("--robot", default=str(MODELS / "table1.toml"), help="robot description file (TOML), shipped inside")
+    p.add_argument("-o", "--out", default="dist", help="output directory (default: dist)")
+    p.add_argument("--shape-samples", type=int, default=50, help="backbone samples per coordinate (default: 50)")
+    p.set_defaults(func=cmd_build_fmu)
+
+    p = subparsers.add_parser("cosim", help="co-simulate a scenario: robot unit -> soft sphere -> estimator unit")
+    p.add_argument("--scenario", default=str(MODELS / "scenario-palpate.toml"), help="scenario file (TOML)")
+    p.add_argument("--out", default="out", help="directory for <name>.csv and <name>.png (default: out)")
+    p.add_argument("--fmu", action="store_true", help="build and run the robot and estimator as FMUs")
+    p.set_defaults(func=cmd_cosim)

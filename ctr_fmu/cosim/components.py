@@ -1,0 +1,434 @@
+"""The co-simulation units and their in-process FMI 2 face.
+
+A *unit* is the step logic of one variable table (:mod:`ctr_fmu.cosim.variables`), free of any FMI
+library: it holds its values by value reference and answers ``set``, ``initialize`` and ``step``
+with an FMI status and log lines, never with an exception.
+
+* :class:`EstimatorUnit`: ``q_b`` and the four readings in, tip force, tip and shape out
+  (:class:`ctr_fmu.EstimatorTracker`, warm-started from its last good estimate).
+* :class:`RobotUnit`: ``q_b`` and the tip force in, the readings, tip and shape out
+  (:func:`ctr_fmu.forward`, warm-started from its last equilibrium).
+* :class:`EnvironmentUnit`: the tip position in, the soft sphere's contact force out (seed eqs. 18-20).
+
+Faults: a NaN or infinite input is flagged when it is set and, like an infeasible ``q_b``, rejected
+by the next step; a solve that does not converge or raises is reported. Either way the step returns
+``fmi2Discard`` with a log line naming the time and the cause, the physical outputs keep the last
+good values, and the ``converged`` output turns False until a step succeeds again. The unit stays
+usable: the next step (for example a retry with a smaller input increment) starts from its last
+good state.
+
+:class:`Component` runs a unit in-process behind the method names and the FMI 2 co-simulation call
+sequence of fmpy's ``FMU2Slave``, so that a master written for fmpy drives it unchanged; the FMU
+(:mod:`ctr_fmu.cosim.fmu`) runs the same unit behind pythonfmu, which is why both give identical
+numbers.
+"""
+
+from __future__ import annotations
+
+import math
+import traceback
+from pathlib import Path
+
+from ..description import load_robot
+from ..environment import SoftSphere
+from ..errors import InvalidInputError, check_finite
+from ..estimation import METHODS, EstimatorTracker
+from ..forward import forward
+from .variables import FRAMES, VariableTable, environment_table, estimator_table, robot_table
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)  # fmi2Status
+STATUS_LABELS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL")
+LOG_CATEGORIES = ("logAll", "logStatusWarning", "logStatusDiscard", "logStatusError", "logStatusFatal")
+fmi2Terminated, fmi2LastSuccessfulTime = 3, 2  # fmi2StatusKind
+
+
+class StepFailure(Exception):
+    """A solve that did not converge, with the residual it reached."""
+
+    def __init__(self, message: str, residual_norm: float = math.nan):
+        super().__init__(message)
+        self.residual_norm = residual_norm
+
+
+def _coerce(type_: str, value):
+    """``value`` as the Python value of an FMI type (bytes are decoded for String)."""
+    if type_ == "Real":
+        return float(value)
+    if type_ == "Integer":
+        if int(value) != value:
+            raise ValueError(f"{value!r} is not an integer")
+        return int(value)
+    if type_ == "Boolean":
+        return bool(value)
+    return value.decode("utf-8") if isinstance(value, bytes) else str(value)
+
+
+class Unit:
+    """FMI-agnostic step logic of one variable table. Subclasses provide ``_configure`` and ``_solve``.
+
+    ``values[vr]`` holds every variable; outputs start as NaN (Real) or False (Boolean) until the
+    initial solve. ``drain()`` hands the log lines ``(status, message)`` to the face.
+    """
+
+    def __init__(self, table: VariableTable, resources=None):
+        self.table = table
+        self.resources = None if resources is None else Path(resources)
+        self._inputs = table.vrs("input")
+        self._outputs = table.vrs("output")
+        self._converged = table.vr("converged") if "converged" in table.names("output") else None
+        self._residual = table.vr("residual_norm") if "residual_norm" in table.names("output") else None
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the start values, unconfigured (fmi2Reset)."""
+        self.values = [v.start if v.causality != "output" else (math.nan if v.type == "Real" else False)
+                       for v in self.table]
+        self.messages: list[tuple[int, str]] = []
+        self.initialized = False
+        self.config_error: str | None = None
+
+    def log(self, status: int, message: str) -> None:
+        self.messages.append((status, message))
+
+    def drain(self) -> list[tuple[int, str]]:
+        """The log lines since the last call, oldest first."""
+        out, self.messages = self.messages, []
+        return out
+
+    def parameter(self, name: str):
+        return self.values[self.table.vr(name)]
+
+    def get(self, vr: int):
+        return self.values[vr]
+
+    def set(self, vr: int, value) -> int:
+        """Store an input or (before initialisation) a parameter. A non-finite Real is stored but
+        flagged with a warning: the next step rejects it. Returns the call's status."""
+        if not 0 <= vr < len(self.table):
+            self.log(ERROR, f"no variable with value reference {vr}")
+            return ERROR
+        var = self.table[vr]
+        if var.causality == "output":
+            self.log(ERROR, f"{var.name} is an output and cannot be set")
+            return ERROR
+        if var.causality == "parameter" and self.initialized:
+            self.log(ERROR, f"parameter {var.name} is fixed after initialisation: value {value!r} ignored")
+            return ERROR
+        try:
+            value = _coerce(var.type, value)
+        except (TypeError, ValueError) as exc:
+            self.log(ERROR, f"{var.name} = {value!r} rejected: not a {var.type} ({exc})")
+            return ERROR
+        self.values[vr] = value
+        if var.type == "Real" and not math.isfinite(value):
+            self.log(WARNING, f"{var.name} = {value!r} rejected: must be finite; the next step will be discarded")
+            return WARNING
+        return OK
+
+    def initialize(self) -> int:
+        """exitInitializationMode: configure from the parameters, then solve for the current inputs.
+
+        A bad parameter (robot file, method, frame, ...) returns fmi2Error and makes every later
+        step fail with the same reason; a failed initial solve returns fmi2Discard."""
+        self.initialized = True
+        try:
+            self._configure()
+        except Exception as exc:  # a bad parameter must be reported, never raised into the FMI layer
+            self.config_error = f"configuration failed: {exc}"
+            self.log(ERROR, self.config_error)
+            return ERROR
+        return self._solve_step("initialisation")
+
+    def step(self, current_time: float, step_size: float) -> int:
+        """doStep: solve for the current inputs; the outputs then hold at ``current_time + step_size``."""
+        where = f"doStep(t = {current_time:.9g} s, h = {step_size:.6g} s)"
+        if not self.initialized or self.config_error:
+            reason = self.config_error or "the unit was not initialised"
+            self.log(DISCARD, f"{where} discarded: {reason}")
+            return DISCARD
+        return self._solve_step(where)
+
+    def _solve_step(self, where: str) -> int:
+        try:
+            x = [check_finite(self.table[vr].name, self.values[vr]) for vr in self._inputs]
+            outputs = self._solve(x)
+        except InvalidInputError as exc:
+            return self._fail(f"{where} discarded: input rejected: {exc}")
+        except StepFailure as exc:
+            return self._fail(f"{where} discarded: {exc}", exc.residual_norm)
+        except Exception as exc:  # an unexpected error must not escape into the FMI layer (it would crash the host)
+            detail = "".join(traceback.format_exception(exc)).rstrip()
+            return self._fail(f"{where} discarded: {type(exc).__name__}: {exc}\n{detail}")
+        for vr, value in zip(self._outputs, outputs):
+            self.values[vr] = value
+        return OK
+
+    def _fail(self, message: str, residual_norm: float = math.nan) -> int:
+        """Keep the last good outputs, mark them stale (converged = False), log the reason."""
+        if self._converged is not None:
+            self.values[self._converged] = False
+        if self._residual is not None:
+            self.values[self._residual] = float(residual_norm)
+        self.log(DISCARD, message + "; the outputs hold the last good state")
+        return DISCARD
+
+    def _configure(self) -> None:
+        raise NotImplementedError
+
+    def _solve(self, x: list[float]) -> list:
+        """The output values (in value-reference order) for the input values ``x``."""
+        raise NotImplementedError
+
+
+class _ModelUnit(Unit):
+    """A unit around the robot model: loads the robot file and checks frame and shape samples."""
+
+    def _load(self):
+        """(robot, frame) from the parameters; raises InvalidInputError / OSError naming the cause."""
+        samples = self.table[self.table.vr("shape_samples")].start
+        if self.parameter("shape_samples") != samples:
+            raise InvalidInputError("shape_samples", self.parameter("shape_samples"),
+                                    f"{samples}: the number of shape outputs is fixed when the unit is built")
+        frame = self.parameter("frame")
+        if frame not in FRAMES:
+            raise InvalidInputError("frame", frame, f"one of {FRAMES}")
+        path = Path(self.parameter("robot_file")).expanduser()
+        if not path.is_absolute():
+            path = (self.resources if self.resources is not None else Path.cwd()) / path
+        self.samples = samples
+        return load_robot(path), frame
+
+    def _shape(self, equilibrium) -> list[float]:
+        return equilibrium.backbone(self.samples).T.ravel().tolist()
+
+
+class EstimatorUnit(_ModelUnit):
+    """The estimator unit: tip force and shape from ``q_b`` and the four base-load readings."""
+
+    def __init__(self, robot_file="table1.toml", shape_samples: int = 50, resources=None, method: str = "lm",
+                 frame: str = "local"):
+        super().__init__(estimator_table(str(robot_file), shape_samples, method, frame), resources)
+
+    def _configure(self):
+        robot, frame = self._load()
+        method = self.parameter("method")
+        if method not in METHODS:
+            raise InvalidInputError("method", method, f"one of {METHODS}")
+        self.tracker = EstimatorTracker(robot, method=method, frame=frame)
+
+    def _solve(self, x):
+        est = self.tracker.step(x[:4], x[4:8])
+        if not est.converged:
+            raise StepFailure(f"estimation did not converge: {est.message} (reading misfit {est.residual_norm:.3g})",
+                              est.residual_norm)
+        eq = est.equilibrium
+        return est.tip_force.tolist() + eq.tip_position.tolist() + self._shape(eq) + [True, est.residual_norm]
+
+
+class RobotUnit(_ModelUnit):
+    """The robot (plant) unit: base loads, tip and shape from ``q_b`` and the tip force."""
+
+    def __init__(self, robot_file="table1.toml", shape_samples: int = 50, resources=None, frame: str = "local"):
+        super().__init__(robot_table(str(robot_file), shape_samples, frame), resources)
+
+    def _configure(self):
+        self.robot, self.frame = self._load()
+        self.last = None
+
+    def _solve(self, x):
+        eq = forward(self.robot, x[:4], x[4:7], frame=self.frame, guess=self.last)
+        if not eq.converged:
+            raise StepFailure(f"forward solve did not converge: {eq.message} (residual {eq.residual_norm:.3g})",
+                              eq.residual_norm)
+        self.last = eq
+        return eq.tau_b.tolist() + eq.tip_position.tolist() + self._shape(eq) + [True, eq.residual_norm]
+
+
+class EnvironmentUnit(Unit):
+    """The soft sphere as a unit: spatial contact force and penetration from the tip position."""
+
+    def __init__(self, sphere: SoftSphere, resources=None):
+        super().__init__(environment_table(sphere.centre, sphere.radius, sphere.coefficients), resources)
+        self._degree = len(sphere.coefficients)
+
+    def _configure(self):
+        self.sphere = SoftSphere(centre=tuple(self.parameter(f"centre_{c}_m") for c in "xyz"),
+                                 radius=self.parameter("radius_m"),
+                                 coefficients=tuple(self.parameter(f"a{i}_N_per_m{i}") for i in range(1, self._degree + 1)))
+
+    def _solve(self, x):
+        return self.sphere.force(x).tolist() + [self.sphere.penetration(x)]
+
+
+def _call_exception(function: str, status: int) -> Exception:
+    """The exception fmpy's FMU2Slave raises for a status above fmi2Warning (fmpy imported only here)."""
+    from fmpy.fmi1 import FMICallException
+
+    return FMICallException(function=function, status=status)
+
+
+_SETTABLE = {"instantiated", "initializationMode", "stepComplete"}
+_READABLE = {"initializationMode", "stepComplete", "terminated", "error"}
+
+
+class Component:
+    """A unit run in-process behind the method names of fmpy's ``FMU2Slave`` (FMI 2 co-simulation).
+
+    Call sequence: ``instantiate``, ``setupExperiment``, ``enterInitializationMode``, set
+    parameters and inputs, ``exitInitializationMode``, then ``setReal`` / ``doStep`` / ``getReal``
+    per step, ``terminate``, ``freeInstance``. A call out of sequence, and any status above
+    fmi2Warning, raises fmpy's ``FMICallException`` exactly as ``FMU2Slave`` does. Log lines go to
+    ``callbacks.logger`` (fmpy's ``fmi2CallbackFunctions``) or are printed as fmpy's default logger
+    does, and only with ``loggingOn=True``, as in a pythonfmu FMU.
+
+    One deliberate extension of FMI 2: after a discarded ``doStep`` the component stays in
+    ``stepComplete`` at its last good state, so that a master may step again (a retry).
+    """
+
+    def __init__(self, unit: Unit, instanceName: str = "instance"):
+        self.unit = unit
+        self.variables = unit.table
+        self.instanceName = instanceName
+        self.state = "loaded"
+        self._callbacks = None
+        self._logging_on = False
+        self._last_discarded = False
+        self._last_successful_time = 0.0
+
+    # -- creation, experiment, initialisation ---------------------------------------------------
+    def instantiate(self, visible=False, callbacks=None, loggingOn=False):
+        self._check("fmi2Instantiate", {"loaded"})
+        self._callbacks, self._logging_on = callbacks, bool(loggingOn)
+        self.state = "instantiated"
+
+    def setupExperiment(self, tolerance=None, startTime=0.0, stopTime=None):
+        self._check("fmi2SetupExperiment", {"instantiated"})
+        self._last_successful_time = float(startTime)
+
+    def enterInitializationMode(self):
+        self._check("fmi2EnterInitializationMode", {"instantiated"})
+        self.state = "initializationMode"
+
+    def exitInitializationMode(self):
+        self._check("fmi2ExitInitializationMode", {"initializationMode"})
+        status = self.unit.initialize()
+        self.state = "stepComplete"
+        # a failed initial solve (fmi2Discard) is logged, not raised: fmi2Discard is not a valid
+        # status of fmi2ExitInitializationMode, and the pythonfmu face cannot return it either
+        self._finish("fmi2ExitInitializationMode", status if status != DISCARD else OK)
+
+    def terminate(self):
+        self._check("fmi2Terminate", {"initializationMode", "stepComplete", "error"})
+        self.state = "terminated"
+
+    def reset(self):
+        self._check("fmi2Reset", {"instantiated", "initializationMode", "stepComplete", "terminated", "error"})
+        self.unit.reset()
+        self.state = "instantiated"
+
+    def freeInstance(self):
+        self.unit = None
+        self.state = "freed"
+
+    # -- stepping -------------------------------------------------------------------------------
+    def doStep(self, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint=True):
+        self._check("fmi2DoStep", {"stepComplete"})
+        status = self.unit.step(float(currentCommunicationPoint), float(communicationStepSize))
+        self._last_discarded = status == DISCARD
+        if status <= WARNING:
+            self._last_successful_time = float(currentCommunicationPoint) + float(communicationStepSize)
+        self._finish("fmi2DoStep", status)
+
+    def getBooleanStatus(self, kind):
+        """``fmi2Terminated``: True after a discarded step (as pythonfmu answers)."""
+        self._check("fmi2GetBooleanStatus", {"stepComplete", "error"})
+        if kind != fmi2Terminated:
+            self._finish("fmi2GetBooleanStatus", self._unsupported(kind))
+        return self._last_discarded
+
+    def getRealStatus(self, kind):
+        """``fmi2LastSuccessfulTime``: the end of the last successful step."""
+        self._check("fmi2GetRealStatus", {"stepComplete", "error"})
+        if kind != fmi2LastSuccessfulTime:
+            self._finish("fmi2GetRealStatus", self._unsupported(kind))
+        return self._last_successful_time
+
+    # -- values ---------------------------------------------------------------------------------
+    def getReal(self, vr):
+        return self._get("fmi2GetReal", vr, "Real", float)
+
+    def getInteger(self, vr):
+        return self._get("fmi2GetInteger", vr, "Integer", int)
+
+    def getBoolean(self, vr):
+        return self._get("fmi2GetBoolean", vr, "Boolean", int)
+
+    def getString(self, vr):
+        return self._get("fmi2GetString", vr, "String", lambda s: s.encode("utf-8"))
+
+    def setReal(self, vr, value):
+        self._set("fmi2SetReal", vr, value, "Real")
+
+    def setInteger(self, vr, value):
+        self._set("fmi2SetInteger", vr, value, "Integer")
+
+    def setBoolean(self, vr, value):
+        self._set("fmi2SetBoolean", vr, value, "Boolean")
+
+    def setString(self, vr, value):
+        self._set("fmi2SetString", vr, value, "String")
+
+    # -- internals ------------------------------------------------------------------------------
+    def _get(self, function, vr, type_, convert):
+        self._check(function, _READABLE)
+        out = []
+        for v in vr:
+            if not 0 <= v < len(self.variables) or self.variables[v].type != type_:
+                self.unit.log(ERROR, f"{function}: value reference {v} is not a {type_} variable")
+                self._finish(function, ERROR)
+            out.append(convert(self.unit.get(v)))
+        return out
+
+    def _set(self, function, vr, value, type_):
+        self._check(function, _SETTABLE)
+        status = OK
+        for v, x in zip(vr, value):
+            if 0 <= v < len(self.variables) and self.variables[v].type != type_:
+                self.unit.log(ERROR, f"{function}: {self.variables[v].name} is a {self.variables[v].type} variable")
+                status = ERROR
+                continue
+            status = max(status, self.unit.set(v, x))
+        self._finish(function, status)
+
+    def _unsupported(self, kind) -> int:
+        self.unit.log(DISCARD, f"status kind {kind} is not provided")
+        return DISCARD
+
+    def _check(self, function: str, allowed: set) -> None:
+        """fmi2Error for a call out of the FMI 2 co-simulation sequence."""
+        if self.state in allowed:
+            return
+        if self.unit is None:
+            raise _call_exception(function, ERROR)
+        self.unit.log(ERROR, f"{function} called in state {self.state!r} (allowed in {sorted(allowed)})")
+        self._finish(function, ERROR)
+
+    def _finish(self, function: str, status: int) -> None:
+        """Deliver the log lines, then raise for a status above fmi2Warning as fmpy does; fmi2Error
+        puts the instance in the error state (only get, terminate, reset and free are then allowed)."""
+        for level, message in self.unit.drain():
+            self._emit(level, message)
+        if status >= ERROR and self.state != "loaded":
+            self.state = "error"
+        if status > WARNING:
+            raise _call_exception(function, status)
+
+    def _emit(self, status: int, message: str) -> None:
+        if not self._logging_on:
+            return
+        cb = self._callbacks
+        if cb is not None and cb.logger:
+            cb.logger(cb.componentEnvironment, self.instanceName.encode("utf-8"), status,
+                      LOG_CATEGORIES[status].encode("utf-8"), message.encode("utf-8"))
+        else:
+            print(f"[{STATUS_LABELS[status]}] {message}")

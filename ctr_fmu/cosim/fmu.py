@@ -1,0 +1,231 @@
+"""The FMU face of the estimator and robot units (pythonfmu, FMI 2.0 co-simulation) and its builder.
+
+:class:`UnitSlave` is a pythonfmu ``Fmi2Slave`` generated from a unit's variable table: every
+variable is registered in table order (so the value references equal the table's) with a getter
+and setter on the unit, ``exitInitializationMode`` and ``doStep`` call the unit, and its log lines
+go to the FMI logger. The unit never raises, so no Python exception reaches pythonfmu (which would
+turn it into fmi2Fatal and can crash the host at fmi2FreeInstance); a failed step returns False,
+which pythonfmu reports as fmi2Discard. ``to_xml`` adds what pythonfmu 0.7.0 leaves out: the
+``<InitialUnknowns>`` (the outputs, computed at initialisation), the units of the Real variables and
+their ``<UnitDefinitions>``.
+
+:func:`build_fmu` ships a copy of ``ctr_fmu`` inside the FMU under a unique, versioned package name
+(``ctr_fmu_v<version>_<source hash>``), so that the FMU never runs another copy of the model that
+happens to be imported in the host, together with the robot file and the numba cache of the copy
+(compiled once at build time; without it every fresh extraction of the FMU would recompile the
+kernels, about 90 s).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import subprocess
+import sys
+import tempfile
+import zipfile
+from functools import partial
+from importlib import metadata
+from pathlib import Path
+from xml.etree.ElementTree import Element, SubElement
+
+import numpy as np
+from pythonfmu import DefaultExperiment, Fmi2Causality, Fmi2Slave, Fmi2Variability
+from pythonfmu.enums import Fmi2Status
+from pythonfmu.variables import Boolean, Integer, Real, String
+
+from .. import __version__
+from ..description import load_robot
+from ..forward import forward
+from .components import OK, WARNING, EstimatorUnit, RobotUnit
+
+MODELS = {"estimator": "CtrEstimator", "robot": "CtrRobot"}  # unit -> modelIdentifier (= FMU file name)
+_SCALARS = {"Real": Real, "Integer": Integer, "Boolean": Boolean, "String": String}
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input, "output": Fmi2Causality.output}
+_VARIABILITY = {"fixed": Fmi2Variability.fixed, "discrete": Fmi2Variability.discrete,
+                "continuous": Fmi2Variability.continuous}
+# FMI 2 base-unit exponents of the units the tables use
+_BASE_UNITS = {"m": {"m": "1"}, "rad": {"rad": "1"}, "N": {"kg": "1", "m": "1", "s": "-2"},
+               "N.m": {"kg": "1", "m": "2", "s": "-2"}}
+RUNTIME_REQUIREMENTS = ("numpy", "scipy", "numba")  # what the shipped model code imports
+
+
+class UnitSlave(Fmi2Slave):
+    """A co-simulation unit behind pythonfmu. Subclasses give ``make_unit``; the generated FMU
+    script subclasses once more to fix ``robot_file`` and ``shape_samples``."""
+
+    author = "ctr-fmu"
+    version = __version__
+    default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)
+    robot_file = "table1.toml"
+    shape_samples = 50
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        self.unit = self.make_unit()
+        for vr, var in enumerate(self.unit.table):
+            scalar = _SCALARS[var.type](var.name, causality=_CAUSALITY[var.causality],
+                                        variability=_VARIABILITY[var.variability], description=var.description or None,
+                                        getter=partial(self.unit.get, vr), setter=partial(self._set, vr))
+            self.register_variable(scalar)
+            assert scalar.value_reference == vr, "value references must follow the variable table"
+
+    def make_unit(self):
+        raise NotImplementedError
+
+    def _set(self, vr: int, value) -> None:
+        self.unit.set(vr, value)
+        self._flush()
+
+    def _flush(self) -> None:
+        for status, message in self.unit.drain():
+            self.log(message, Fmi2Status(status))
+
+    def exit_initialization_mode(self):
+        self.unit.initialize()
+        self._flush()
+
+    def do_step(self, current_time: float, step_size: float) -> bool:
+        status = self.unit.step(current_time, step_size)
+        self._flush()
+        return status <= WARNING
+
+    def to_xml(self, model_options=dict()) -> Element:
+        root = super().to_xml(model_options)
+        table = self.unit.table
+        used = sorted({v.unit for v in table if v.unit})
+        definitions = Element("UnitDefinitions")
+        for name in used:
+            SubElement(SubElement(definitions, "Unit", name=name), "BaseUnit", _BASE_UNITS[name])
+        root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
+        for node in root.find("ModelVariables"):
+            unit = table[table.vr(node.get("name"))].unit
+            if unit:
+                node.find("Real").set("unit", unit)
+        structure = root.find("ModelStructure")
+        initial = SubElement(structure, "InitialUnknowns")
+        for unknown in structure.find("Outputs"):
+            SubElement(initial, "Unknown", index=unknown.get("index"))
+        return root
+
+
+class EstimatorSlave(UnitSlave):
+    """The estimator unit as an FMU."""
+
+    description = "CTR shape and tip-force estimation from actuation readings (ctr-fmu, GVS model)"
+
+    def make_unit(self):
+        return EstimatorUnit(self.robot_file, self.shape_samples, resources=self.resources)
+
+
+class RobotSlave(UnitSlave):
+    """The robot (plant) unit as an FMU."""
+
+    description = "CTR forward statics: base loads, tip and shape from base kinematics and tip force (ctr-fmu)"
+
+    def make_unit(self):
+        return RobotUnit(self.robot_file, self.shape_samples, resources=self.resources)
+
+
+_SLAVES = {"estimator": EstimatorSlave, "robot": RobotSlave}
+_SCRIPT = '''"""pythonfmu entry point of the ctr-fmu {unit} unit (generated by ctr-fmu build-fmu)."""
+
+from {package}.cosim.fmu import {base}
+
+
+class {model}({base}):
+    """The {unit} unit for robot file {robot}, with {samples} backbone samples per coordinate."""
+
+    robot_file = {robot!r}
+    shape_samples = {samples}
+'''
+_CHILD = ("import importlib, sys; sys.path.insert(0, sys.argv[1]); "
+          "importlib.import_module(sys.argv[2] + '.cosim.fmu').build_staged(*sys.argv[1:])")
+
+
+def package_name(source: Path) -> str:
+    """``ctr_fmu_v<version>_<first 8 hex digits of the SHA-256 of the .py sources>``."""
+    digest = hashlib.sha256()
+    for path in sorted(source.rglob("*.py")):
+        digest.update(path.relative_to(source).as_posix().encode() + b"\0" + path.read_bytes())
+    return f"ctr_fmu_v{__version__.replace('.', '_')}_{digest.hexdigest()[:8]}"
+
+
+def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50) -> Path:
+    """Build ``<dest>/CtrEstimator.fmu`` or ``<dest>/CtrRobot.fmu`` for the robot file.
+
+    The build runs in a child interpreter (it imports the staged copy of the model and compiles its
+    numba kernels), so the calling process imports nothing of the FMU's code.
+    """
+    if unit not in MODELS:
+        raise ValueError(f"unit = {unit!r}: must be one of {tuple(MODELS)}")
+    robot_file = Path(robot_file)
+    load_robot(robot_file)  # a bad robot file fails here, with the loader's message
+    dest = Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    source = Path(__file__).resolve().parents[1]
+    package = package_name(source)
+    with tempfile.TemporaryDirectory(prefix="ctr_fmu_build_") as tmp:
+        stage = Path(tmp)
+        _stage_package(source, stage / package)
+        (stage / robot_file.name).write_bytes(robot_file.read_bytes())
+        (stage / "requirements.txt").write_text(
+            "# the FMU's model code runs in the host's Python and needs these (the versions it was built with)\n"
+            + "".join(f"{name}=={metadata.version(name)}\n" for name in RUNTIME_REQUIREMENTS))
+        model = MODELS[unit]
+        (stage / f"{model}.py").write_text(_SCRIPT.format(unit=unit, package=package, base=_SLAVES[unit].__name__,
+                                                          model=model, robot=robot_file.name, samples=int(shape_samples)))
+        done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), package, unit, robot_file.name,
+                               str(int(shape_samples)), str(dest.resolve())], capture_output=True, text=True)
+        if done.returncode != 0:
+            raise RuntimeError(f"building the {unit} FMU failed:\n{done.stdout}{done.stderr}")
+        fmu = dest / f"{model}.fmu"
+        _add_numba_cache(fmu, stage, package)
+    return fmu
+
+
+def _stage_package(source: Path, target: Path) -> None:
+    """Copy the package's sources and numba cache files (not its bytecode) to ``target``."""
+    for path in source.rglob("*"):
+        if path.suffix in (".py", ".nbi", ".nbc") and path.is_file():
+            out = target / path.relative_to(source)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(path.read_bytes())
+
+
+def _add_numba_cache(fmu: Path, stage: Path, package: str) -> None:
+    """Append the staged copy's numba cache to ``resources/<package>`` (pythonfmu skips __pycache__)."""
+    with zipfile.ZipFile(fmu, "a", compression=zipfile.ZIP_DEFLATED) as z:
+        for path in sorted((stage / package).rglob("__pycache__/*.nb[ic]")):
+            z.write(path, arcname=f"resources/{path.relative_to(stage).as_posix()}")
+
+
+def build_staged(stage: str, package: str, unit: str, robot: str, shape_samples: str, dest: str) -> None:
+    """Child-process half of :func:`build_fmu`, run from the staged copy: fill its numba cache,
+    then let pythonfmu write the FMU."""
+    from pythonfmu import FmuBuilder
+
+    stage_dir = Path(stage)
+    warm_up(unit, stage_dir / robot, int(shape_samples))
+    model = MODELS[unit]
+    FmuBuilder.build_FMU(stage_dir / f"{model}.py", dest=dest,
+                         project_files=[stage_dir / package, stage_dir / robot, stage_dir / "requirements.txt"])
+
+
+def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
+    """Initialise the unit unloaded and take one loaded step in every frame (and estimation
+    method), so that every numba kernel it uses is compiled and cached; raises if a call fails."""
+    robot = load_robot(robot_file)
+    path = [(np.array([0.04, 0.075, 0.1, -0.1]), np.zeros(3)),  # (q_b, tip force): a quasi-static history,
+            (np.array([0.04, 0.076, 0.15, -0.05]), np.array([0.01, -0.01, 0.005]))]  # as "summed" needs
+    variants = ([dict(method=m, frame=f) for m in ("lm", "summed") for f in ("local", "spatial")]
+                if unit == "estimator" else [dict(frame=f) for f in ("local", "spatial")])
+    for variant in variants:
+        u = (EstimatorUnit if unit == "estimator" else RobotUnit)(robot_file, shape_samples, **variant)
+        statuses = []
+        for k, (q_b, force) in enumerate(path):
+            second = forward(robot, q_b, force, frame=variant["frame"]).tau_b if unit == "estimator" else force
+            for name, value in zip(u.table.names("input"), np.concatenate([q_b, second])):
+                statuses.append(u.set(u.table.vr(name), value))
+            statuses.append(u.initialize() if k == 0 else u.step(0.0, 0.01))
+        if any(s != OK for s in statuses):
+            raise RuntimeError(f"warm-up of the {unit} unit ({variant}) failed: {u.drain()}")

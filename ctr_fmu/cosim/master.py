@@ -1,0 +1,454 @@
+"""A fixed-step co-simulation master for FMI 2 co-simulation slaves.
+
+:class:`Master` connects units by variable name, steps them with a fixed communication step in
+Gauss-Seidel order (each unit sees the outputs its predecessors in the order have just computed) or
+Jacobi order (every unit sees the outputs of the previous communication point), and logs every input
+and output of every unit at every communication point. A unit is any object with the method names
+of fmpy's ``FMU2Slave``: a real FMU (:meth:`Master.add_fmu`) or an in-process
+:class:`~ctr_fmu.cosim.components.Component` (:meth:`Master.add_component`), driven by the same code.
+
+Faults: a call that raises (fmpy raises ``FMICallException`` for any status above fmi2Warning) or,
+during initialisation, logs a message at fmi2Discard or above, is recorded as a :class:`Fault` with
+the time, the unit, the call and the unit's own log lines as the reason. A discarded step can be
+retried in smaller steps: the unit is re-stepped from its last good state through substeps whose
+inputs move linearly from the inputs of its last good step to the new ones, halving the substep on
+failure (``retries`` halvings at most). If that fails too, ``on_fault="stop"`` ends the run and
+``"continue"`` goes on with the unit's outputs held at its last good state (its ``status`` column
+shows the steps where they are stale). fmi2Error, fmi2Fatal and failures during initialisation
+always stop the run.
+
+Semantics of a step: ``doStep(t, h)`` is called with the inputs applied at ``t`` (external signals
+are evaluated at ``t``); the outputs it produces are logged at ``t + h``, together with those inputs.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from .components import DISCARD, ERROR, FATAL, OK, STATUS_LABELS, WARNING
+
+ALGORITHMS = ("gauss-seidel", "jacobi")
+FAULT_POLICIES = ("stop", "continue")
+_LOG = logging.getLogger(__name__)
+_PY_LEVEL = {OK: logging.INFO, WARNING: logging.WARNING}
+
+
+@dataclass(frozen=True)
+class Port:
+    """A unit's variable as the master sees it."""
+
+    vr: int
+    type: str
+    causality: str
+    start: object = None
+
+
+@dataclass(frozen=True)
+class Fault:
+    """A failed call: ``time`` is the communication point where the step (or initialisation) began."""
+
+    time: float
+    unit: str
+    call: str
+    status: int
+    reason: str
+    action: str
+
+    def __str__(self):
+        return (f"t = {self.time:.9g} s, unit {self.unit}: {self.call} returned {STATUS_LABELS[self.status]}"
+                f" ({self.reason}); {self.action}")
+
+
+@dataclass
+class CosimResult:
+    """The log of a run: ``time`` (s) and one array per ``"unit.variable"`` signal, row by row.
+
+    ``"unit.status"`` is the fmi2Status of the unit's step at that row (0 = OK; 2 = discarded, the
+    unit's outputs are those of its last good state). ``completed`` is False when a fault stopped
+    the run before ``stop_time``.
+    """
+
+    time: np.ndarray
+    signals: dict[str, np.ndarray]
+    faults: list[Fault]
+    messages: list[tuple[float, str, int, str]]
+    completed: bool
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.signals[name]
+
+    def to_csv(self, path) -> Path:
+        """Write ``time_s`` and every signal, one row per communication point."""
+        path = Path(path)
+        names = list(self.signals)
+        with path.open("w", newline="") as f:
+            w = csv.writer(f)
+            w.writerow(["time_s"] + names)
+            for k, t in enumerate(self.time):
+                w.writerow([repr(float(t))] + [repr(self.signals[n][k].item()) for n in names])
+        return path
+
+
+@dataclass
+class _Unit:
+    name: str
+    slave: object
+    ports: dict[str, Port]
+    parameters: dict
+    applied: dict = field(default_factory=dict)  # input name -> value set for the latest step (logged)
+    good_inputs: dict = field(default_factory=dict)  # input name -> value of the last accepted step
+    outputs: dict = field(default_factory=dict)  # output name -> latest value
+    status: int = OK
+    instantiated: bool = False
+    fatal: bool = False
+
+
+def ports_of(variables) -> dict[str, Port]:
+    """Name -> :class:`Port` from a :class:`~ctr_fmu.cosim.variables.VariableTable` or an fmpy
+    ``ModelDescription``."""
+    if hasattr(variables, "modelVariables"):
+        return {v.name: Port(v.valueReference, v.type, v.causality, _parse_start(v.type, v.start))
+                for v in variables.modelVariables}
+    return {v.name: Port(vr, v.type, v.causality, v.start) for vr, v in enumerate(variables)}
+
+
+def _parse_start(type_: str, text):
+    """A modelDescription start attribute as a Python value (None if absent)."""
+    if text is None:
+        return None
+    if type_ == "Real":
+        return float(text)
+    if type_ == "Integer":
+        return int(text)
+    if type_ == "Boolean":
+        return int(text in ("true", "1", True))
+    return text
+
+
+def _callbacks(logger):
+    """fmpy's fmi2CallbackFunctions with ``logger`` and fmpy's memory functions."""
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
+                           fmi2CallbackLoggerTYPE)
+
+    cb = fmi2CallbackFunctions()
+    cb.logger = fmi2CallbackLoggerTYPE(logger)
+    cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+    cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+    return cb
+
+
+class _StepFailed(Exception):
+    def __init__(self, call: str, status: int, reason: str):
+        super().__init__(reason)
+        self.call, self.status, self.reason = call, status, reason
+
+
+class Master:
+    """Fixed-step master. Add units, connect them, give external inputs, then :meth:`run` (once).
+
+    ``algorithm``: ``"gauss-seidel"`` (units stepped in the order they were added, each reading
+    its predecessors' new outputs) or ``"jacobi"``. ``on_fault``: ``"stop"`` or ``"continue"``;
+    ``retries``: how many times a discarded step may be halved before ``on_fault`` applies.
+    """
+
+    def __init__(self, step_size: float, *, algorithm: str = "gauss-seidel", on_fault: str = "stop",
+                 retries: int = 0):
+        if not step_size > 0:
+            raise ValueError(f"step_size = {step_size!r}: must be > 0 s")
+        if algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm = {algorithm!r}: must be one of {ALGORITHMS}")
+        if on_fault not in FAULT_POLICIES:
+            raise ValueError(f"on_fault = {on_fault!r}: must be one of {FAULT_POLICIES}")
+        if int(retries) != retries or retries < 0:
+            raise ValueError(f"retries = {retries!r}: must be an integer >= 0")
+        self.step_size = float(step_size)
+        self.algorithm = algorithm
+        self.on_fault = on_fault
+        self.retries = int(retries)
+        self.units: dict[str, _Unit] = {}
+        self.connections: list[tuple[str, str, str, str]] = []  # (source unit, output, target unit, input)
+        self.signals: dict[tuple[str, str], Callable[[float], float]] = {}
+        self._tempdirs: list[Path] = []
+        self._now = 0.0
+        self._pending: dict[str, list[tuple[int, str]]] = {}
+        self._messages: list[tuple[float, str, int, str]] = []
+        self._used = False
+
+    # -- set-up ---------------------------------------------------------------------------------
+    def add_unit(self, name: str, slave, variables, parameters: dict | None = None) -> None:
+        """Add a slave with fmpy's ``FMU2Slave`` API, not yet instantiated; ``variables`` is its
+        variable table or fmpy ``ModelDescription``; ``parameters`` are set before initialisation."""
+        if name in self.units:
+            raise ValueError(f"a unit named {name!r} exists already")
+        ports = ports_of(variables)
+        for p in parameters or {}:
+            if p not in ports or ports[p].causality != "parameter":
+                raise ValueError(f"unit {name!r} has no parameter {p!r}")
+        slave.instanceName = name
+        starts = {n: p.start for n, p in ports.items() if p.causality == "input"}
+        self.units[name] = _Unit(name, slave, ports, dict(parameters or {}), applied=dict(starts),
+                                 good_inputs=dict(starts))
+
+    def add_component(self, name: str, component, parameters: dict | None = None) -> None:
+        """Add an in-process :class:`~ctr_fmu.cosim.components.Component`."""
+        self.add_unit(name, component, component.variables, parameters)
+
+    def add_fmu(self, name: str, path, parameters: dict | None = None) -> None:
+        """Add an FMU file, extracted to a temporary directory that :meth:`run` removes at its end."""
+        from fmpy import extract, read_model_description
+        from fmpy.fmi2 import FMU2Slave
+
+        md = read_model_description(str(path))
+        if md.fmiVersion != "2.0" or md.coSimulation is None:
+            raise ValueError(f"{path}: not an FMI 2.0 co-simulation FMU")
+        unzipped = Path(extract(str(path), unzipdir=tempfile.mkdtemp(prefix=f"ctr_fmu_{name}_")))
+        self._tempdirs.append(unzipped)
+        slave = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
+                          modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.add_unit(name, slave, md, parameters)
+
+    def connect(self, source: str, target: str, names=None) -> None:
+        """Connect outputs of ``source`` to inputs of ``target`` with the same name (all names the
+        two have in common if ``names`` is None); a ``(output, input)`` pair connects two names."""
+        src, dst = self.units[source], self.units[target]
+        if names is None:
+            names = [n for n, p in src.ports.items() if p.causality == "output"
+                     and n in dst.ports and dst.ports[n].causality == "input"]
+            if not names:
+                raise ValueError(f"{source!r} has no output that is an input of {target!r}")
+        for item in names:
+            out, inp = (item, item) if isinstance(item, str) else item
+            self._check_port(source, out, "output")
+            self._check_port(target, inp, "input")
+            if src.ports[out].type != dst.ports[inp].type:
+                raise ValueError(f"{source}.{out} ({src.ports[out].type}) and {target}.{inp} "
+                                 f"({dst.ports[inp].type}) have different types")
+            self._claim(target, inp)
+            self.connections.append((source, out, target, inp))
+
+    def set_input(self, unit: str, name: str, signal: Callable[[float], float]) -> None:
+        """Drive an input of ``unit`` with ``signal(t)`` (t in s, the communication point)."""
+        self._check_port(unit, name, "input")
+        self._claim(unit, name)
+        self.signals[(unit, name)] = signal
+
+    def _check_port(self, unit: str, name: str, causality: str) -> None:
+        port = self.units[unit].ports.get(name)
+        if port is None or port.causality != causality:
+            raise ValueError(f"unit {unit!r} has no {causality} {name!r}")
+
+    def _claim(self, unit: str, name: str) -> None:
+        if (unit, name) in self.signals or any(c[2] == unit and c[3] == name for c in self.connections):
+            raise ValueError(f"input {unit}.{name} is already driven")
+
+    # -- running --------------------------------------------------------------------------------
+    def run(self, start_time: float, stop_time: float) -> CosimResult:
+        """Initialise every unit at ``start_time``, step to ``stop_time`` (or a stopping fault),
+        terminate and free the units. A stopped step is not logged: the last row is the last
+        communication point every unit completed."""
+        if self._used:
+            raise RuntimeError("a Master runs once: its units are freed at the end of run()")
+        self._used = True
+        n_steps = round((stop_time - start_time) / self.step_size)
+        if n_steps < 1 or not np.isclose(start_time + n_steps * self.step_size, stop_time, rtol=0, atol=1e-9):
+            raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} s is not a positive multiple "
+                             f"of the communication step {self.step_size!r} s")
+        self._cb = _callbacks(self._logger)
+        times, rows, faults, completed = [], [], [], False
+        try:
+            fault = self._initialize(start_time, stop_time)
+            if fault is not None:
+                faults.append(fault)
+            else:
+                times.append(start_time)
+                rows.append(self._row())
+                for k in range(n_steps):
+                    if self._communication_step(start_time + k * self.step_size, faults):
+                        break
+                    times.append(start_time + (k + 1) * self.step_size)
+                    rows.append(self._row())
+                else:
+                    completed = True
+        finally:
+            self._free_all()
+        for f in faults:
+            _LOG.error("%s", f)
+        signals = {n: np.array([r[n] for r in rows]) for n in (rows[0] if rows else {})}
+        return CosimResult(np.array(times), signals, faults, self._messages, completed)
+
+    def _initialize(self, start_time: float, stop_time: float) -> Fault | None:
+        """The FMI 2 initialisation of every unit, in order: a unit's connected inputs come from the
+        units initialised before it (the others keep their start values)."""
+        self._now = start_time
+        initialised = set()
+        for u in self.units.values():
+            try:
+                self._call(u, "fmi2Instantiate", lambda: u.slave.instantiate(callbacks=self._cb, loggingOn=True))
+                u.instantiated = True
+                self._call(u, "fmi2SetupExperiment",
+                           lambda: u.slave.setupExperiment(startTime=start_time, stopTime=stop_time))
+                self._call(u, "set parameters", lambda: self._set(u, u.parameters))
+                self._call(u, "fmi2EnterInitializationMode", u.slave.enterInitializationMode)
+                inputs = self._inputs_for(u, start_time, initialised)
+                self._call(u, "set inputs", lambda: self._set(u, inputs))
+                u.applied.update(inputs)
+                u.good_inputs.update(inputs)
+                self._call(u, "fmi2ExitInitializationMode", u.slave.exitInitializationMode, strict=True)
+                self._read(u)
+            except _StepFailed as exc:
+                u.status = exc.status
+                return Fault(start_time, u.name, exc.call, exc.status, exc.reason, "stopped")
+            initialised.add(u.name)
+        return None
+
+    def _communication_step(self, t: float, faults: list) -> bool:
+        """Step every unit over [t, t + h]; True when a fault stops the run."""
+        self._now = t
+        if self.algorithm == "jacobi":  # every unit reads the outputs at t, before any unit steps
+            planned = {u.name: self._inputs_for(u, t) for u in self.units.values()}
+        for u in self.units.values():
+            inputs = planned[u.name] if self.algorithm == "jacobi" else self._inputs_for(u, t)
+            fault = self._advance(u, t, inputs)
+            self._read(u)
+            if fault is not None:
+                faults.append(fault)
+                if fault.action == "stopped":
+                    return True
+        return False
+
+    def _advance(self, u: _Unit, t: float, inputs: dict) -> Fault | None:
+        """Set the inputs and step ``u`` over [t, t + h], retrying in substeps if configured."""
+        h = self.step_size
+        u.applied.update(inputs)
+        try:
+            self._call(u, "set inputs", lambda: self._set(u, inputs))
+            self._call(u, "fmi2DoStep", lambda: u.slave.doStep(currentCommunicationPoint=t, communicationStepSize=h))
+        except _StepFailed as exc:
+            failure = exc
+        else:
+            u.good_inputs.update(inputs)
+            u.status = OK
+            return None
+        u.status = failure.status
+        if failure.status == DISCARD and self.retries:
+            substeps = self._continuation(u, t, inputs)
+            if substeps:
+                u.status = OK
+                return Fault(t, u.name, failure.call, failure.status, failure.reason,
+                             f"recovered in {substeps} smaller steps")
+        if failure.status == DISCARD and self.on_fault == "continue":
+            action = "continued with the unit's outputs held at its last good state"
+        else:
+            action = "stopped"
+        return Fault(t, u.name, failure.call, failure.status, failure.reason, action)
+
+    def _continuation(self, u: _Unit, t: float, target: dict) -> int:
+        """Step ``u`` over [t, t + h] in substeps whose Real inputs move linearly from those of its
+        last good step to ``target``, halving a substep that fails: the number of substeps on
+        success, 0 once a substep would shrink below h / 2**retries."""
+        h, start = self.step_size, dict(u.good_inputs)
+        lam, dlam, substeps = 0.0, 0.5, 0
+        smallest = 0.5 ** self.retries * (1.0 - 1e-12)
+        while lam < 1.0:
+            trial = min(1.0, lam + dlam)
+            inputs = {n: start[n] + trial * (v - start[n]) if isinstance(v, float) and n in start else v
+                      for n, v in target.items()}
+            try:
+                self._call(u, "set inputs", lambda: self._set(u, inputs))
+                self._call(u, "fmi2DoStep", lambda: u.slave.doStep(currentCommunicationPoint=t + lam * h,
+                                                                   communicationStepSize=(trial - lam) * h))
+            except _StepFailed as exc:
+                if exc.status != DISCARD or dlam / 2 < smallest:
+                    return 0
+                dlam /= 2
+                continue
+            lam, substeps = trial, substeps + 1
+            u.good_inputs.update(inputs)
+        return substeps
+
+    # -- values ---------------------------------------------------------------------------------
+    def _inputs_for(self, u: _Unit, t: float, initialised: set | None = None) -> dict:
+        """Input values of ``u`` at ``t``: external signals and the latest outputs of the connected
+        units (during initialisation, of the units already initialised)."""
+        values = {name: float(fn(t)) for (unit, name), fn in self.signals.items() if unit == u.name}
+        for src, out, dst, inp in self.connections:
+            if dst == u.name and (initialised is None or src in initialised):
+                values[inp] = self.units[src].outputs[out]
+        return values
+
+    def _set(self, u: _Unit, values: dict) -> None:
+        by_type: dict[str, tuple[list, list]] = {}
+        for name, value in values.items():
+            port = u.ports[name]
+            vrs, vals = by_type.setdefault(port.type, ([], []))
+            vrs.append(port.vr)
+            vals.append(value)
+        for type_, (vrs, vals) in by_type.items():
+            getattr(u.slave, f"set{type_}")(vrs, vals)
+
+    def _read(self, u: _Unit) -> None:
+        for type_ in ("Real", "Integer", "Boolean"):
+            names = [n for n, p in u.ports.items() if p.causality == "output" and p.type == type_]
+            if names:
+                values = getattr(u.slave, f"get{type_}")([u.ports[n].vr for n in names])
+                u.outputs.update(zip(names, values))
+
+    def _row(self) -> dict:
+        row = {}
+        for u in self.units.values():
+            row[f"{u.name}.status"] = u.status
+            row.update({f"{u.name}.{n}": v for n, v in u.applied.items()})
+            row.update({f"{u.name}.{n}": v for n, v in u.outputs.items()})
+        return row
+
+    # -- calls, logging, teardown ---------------------------------------------------------------
+    def _call(self, u: _Unit, call: str, fn, strict: bool = False):
+        """Run one call of ``u``; raise _StepFailed with the unit's log lines as the reason if it
+        raises or (``strict``, for calls that cannot return fmi2Discard) logs at fmi2Discard or above."""
+        self._pending[u.name] = []
+        try:
+            fn()
+        except Exception as exc:
+            status = getattr(exc, "status", ERROR)
+            u.fatal |= status >= FATAL
+            raise _StepFailed(call, status, self._reason(u, f"{type(exc).__name__}: {exc}")) from exc
+        bad = [m for s, m in self._pending[u.name] if s >= DISCARD]
+        if strict and bad:
+            raise _StepFailed(call, max(s for s, _ in self._pending[u.name]), "; ".join(bad))
+
+    def _reason(self, u: _Unit, fallback: str) -> str:
+        lines = [m for s, m in self._pending.get(u.name, []) if s >= DISCARD]
+        return "; ".join(lines) if lines else fallback
+
+    def _logger(self, env, instance_name, status, category, message):
+        name = instance_name.decode("utf-8", "replace") if instance_name else "?"
+        text = message.decode("utf-8", "replace") if message else ""
+        self._pending.setdefault(name, []).append((status, text))
+        self._messages.append((self._now, name, status, text))
+        _LOG.log(_PY_LEVEL.get(status, logging.ERROR), "t = %.9g s, %s: [%s] %s", self._now, name,
+                 STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else status, text)
+
+    def _free_all(self) -> None:
+        """Terminate and free every instantiated unit (not after fmi2Fatal: freeing a pythonfmu
+        instance then can crash the process), then remove the extracted FMUs."""
+        for u in self.units.values():
+            if not u.instantiated:
+                continue
+            for call, fn in (("fmi2Terminate", u.slave.terminate), ("fmi2FreeInstance", u.slave.freeInstance)):
+                if u.fatal:
+                    break
+                try:
+                    fn()
+                except Exception as exc:
+                    self._messages.append((self._now, u.name, ERROR, f"{call} failed: {exc}"))
+        for d in self._tempdirs:
+            shutil.rmtree(d, ignore_errors=True)

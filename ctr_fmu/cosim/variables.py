@@ -1,0 +1,176 @@
+"""The variable table of each co-simulation unit: the single source of both of its faces.
+
+A :class:`VariableTable` lists a unit's variables (name, type, causality, variability, start, unit,
+description) in value-reference order: the variable at index ``i`` has value reference ``i`` in the
+in-process component (:mod:`ctr_fmu.cosim.components`) and in the FMU's modelDescription.xml
+(:mod:`ctr_fmu.cosim.fmu`), which are both generated from it, so the two faces cannot disagree.
+
+Names carry their SI unit (``D1_m``, ``tau_a1_Nm``); the ``unit`` field repeats it in FMI's notation
+(``"N.m"``). FMI 2 rules enforced here: inputs and outputs of type Real are ``continuous``, all other
+inputs and outputs ``discrete``; parameters are ``fixed`` (set before initialisation only).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+TYPES = ("Real", "Integer", "Boolean", "String")
+CAUSALITIES = ("parameter", "input", "output")
+FRAMES = ("local", "spatial")
+
+Q_B = (
+    ("D1_m", "m", "distance from the outer tube's base to the orifice"),
+    ("D2_m", "m", "distance from the inner tube's base to the orifice"),
+    ("a1_rad", "rad", "rotation of the outer tube's base about +x"),
+    ("a2_rad", "rad", "rotation of the inner tube's base about +x"),
+)
+Q_B_START = (0.04, 0.08, 0.0, 0.0)  # the seed's Table II base kinematics
+TAU_B = (
+    ("tau_D1_N", "N", "axial force on the outer tube's base, positive toward the orifice"),
+    ("tau_D2_N", "N", "axial force on the inner tube's base, positive toward the orifice"),
+    ("tau_a1_Nm", "N.m", "torque about +x on the outer tube's base"),
+    ("tau_a2_Nm", "N.m", "torque about +x on the inner tube's base"),
+)
+TIP_FORCE = tuple((f"tip_force_{c}_N", "N", f"tip force, {c} component in the unit's frame") for c in "xyz")
+TIP_POSITION = tuple((f"tip_{c}_m", "m", f"tip position, {c} (spatial frame at the orifice)") for c in "xyz")
+
+
+@dataclass(frozen=True)
+class Variable:
+    """One scalar FMI 2 variable. ``start`` is required for inputs and parameters."""
+
+    name: str
+    type: str
+    causality: str
+    start: object = None
+    unit: str = ""
+    description: str = ""
+
+    def __post_init__(self):
+        if self.type not in TYPES:
+            raise ValueError(f"variable {self.name}: type {self.type!r} is not one of {TYPES}")
+        if self.causality not in CAUSALITIES:
+            raise ValueError(f"variable {self.name}: causality {self.causality!r} is not one of {CAUSALITIES}")
+        if self.causality != "output" and self.start is None:
+            raise ValueError(f"variable {self.name}: an {self.causality} needs a start value")
+
+    @property
+    def variability(self) -> str:
+        """``fixed`` for parameters, ``continuous`` for Real signals, ``discrete`` for the others."""
+        if self.causality == "parameter":
+            return "fixed"
+        return "continuous" if self.type == "Real" else "discrete"
+
+
+@dataclass(frozen=True)
+class VariableTable:
+    """The variables of one unit in value-reference order, looked up by name with :meth:`vr`."""
+
+    unit: str
+    variables: tuple[Variable, ...]
+    _index: dict = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self):
+        index = {v.name: vr for vr, v in enumerate(self.variables)}
+        if len(index) != len(self.variables):
+            raise ValueError(f"unit {self.unit}: duplicate variable names")
+        object.__setattr__(self, "_index", index)
+
+    def __len__(self):
+        return len(self.variables)
+
+    def __iter__(self):
+        return iter(self.variables)
+
+    def __getitem__(self, vr: int) -> Variable:
+        return self.variables[vr]
+
+    def vr(self, name: str) -> int:
+        """The value reference of ``name``; ``KeyError`` naming the unit if there is none."""
+        try:
+            return self._index[name]
+        except KeyError:
+            raise KeyError(f"unit {self.unit!r} has no variable {name!r}") from None
+
+    def names(self, causality: str | None = None, type: str | None = None) -> tuple[str, ...]:
+        """Variable names, optionally of one causality and/or type, in value-reference order."""
+        return tuple(v.name for v in self.variables
+                     if (causality is None or v.causality == causality) and (type is None or v.type == type))
+
+    def vrs(self, causality: str | None = None, type: str | None = None) -> tuple[int, ...]:
+        """Value references matching :meth:`names`."""
+        return tuple(self._index[n] for n in self.names(causality, type))
+
+
+def shape_names(samples: int) -> tuple[str, ...]:
+    """``shape_x_m[0..n-1]``, then the y and then the z samples of the backbone."""
+    return tuple(f"shape_{c}_m[{i}]" for c in "xyz" for i in range(samples))
+
+
+def _signals(rows, causality, starts=None):
+    return tuple(Variable(name, "Real", causality, None if starts is None else starts[k], unit, description)
+                 for k, (name, unit, description) in enumerate(rows))
+
+
+def _check_samples(shape_samples: int) -> int:
+    if int(shape_samples) != shape_samples or shape_samples < 2:
+        raise ValueError(f"shape_samples = {shape_samples!r}: must be an integer >= 2")
+    return int(shape_samples)
+
+
+def _parameters(robot_file: str, frame: str, shape_samples: int, method: str | None = None) -> tuple[Variable, ...]:
+    """robot_file, [method,] frame, shape_samples."""
+    params = (Variable("robot_file", "String", "parameter", str(robot_file), "",
+                       "robot description (TOML); a relative path is looked up in the unit's resources directory"),)
+    if method is not None:
+        params += (Variable("method", "String", "parameter", method, "",
+                            "lm (all four readings, least squares) or summed (friction-free, seed eq. 15)"),)
+    return params + (
+        Variable("frame", "String", "parameter", frame, "", "frame of the tip force: local (tip frame) or spatial"),
+        Variable("shape_samples", "Integer", "parameter", shape_samples, "",
+                 "number of backbone samples per coordinate (structural: fixed when the unit is built)"),
+    )
+
+
+def _shape_outputs(shape_samples: int) -> tuple[Variable, ...]:
+    return tuple(Variable(name, "Real", "output", None, "m", "backbone sample along the inner tube, base to tip")
+                 for name in shape_names(shape_samples))
+
+
+def estimator_table(robot_file: str = "table1.toml", shape_samples: int = 50, method: str = "lm",
+                    frame: str = "local") -> VariableTable:
+    """Estimator unit: ``q_b`` and the four base-load readings in; tip force, tip and shape out."""
+    n = _check_samples(shape_samples)
+    return VariableTable("estimator", _parameters(robot_file, frame, n, method) + _signals(Q_B, "input", Q_B_START) + _signals(TAU_B, "input", (0.0,) * 4)
+                         + _signals(TIP_FORCE, "output") + _signals(TIP_POSITION, "output") + _shape_outputs(n)
+                         + (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
+                            Variable("residual_norm", "Real", "output", None, "",
+                                     "weighted misfit of the readings, |(tau_model - tau_b) / reading_std|")))
+
+
+def robot_table(robot_file: str = "table1.toml", shape_samples: int = 50, frame: str = "local") -> VariableTable:
+    """Robot (plant) unit: ``q_b`` and the tip force in; the four base loads, tip and shape out."""
+    n = _check_samples(shape_samples)
+    return VariableTable("robot", _parameters(robot_file, frame, n) + _signals(Q_B, "input", Q_B_START)
+                         + _signals(TIP_FORCE, "input", (0.0,) * 3) + _signals(TAU_B, "output")
+                         + _signals(TIP_POSITION, "output") + _shape_outputs(n)
+                         + (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
+                            Variable("residual_norm", "Real", "output", None, "rad",
+                                     "shape-row residual / (EI1 + EI2) of the forward solve")))
+
+
+def environment_table(centre, radius: float, coefficients) -> VariableTable:
+    """Soft-sphere unit (seed eqs. 18-20): tip position in, spatial tip force and penetration out.
+
+    The start values are the sphere's (SI); the number of polynomial coefficients is structural.
+    """
+    params = tuple(Variable(f"centre_{c}_m", "Real", "parameter", float(x), "m", f"sphere centre, {c}")
+                   for c, x in zip("xyz", centre))
+    params += (Variable("radius_m", "Real", "parameter", float(radius), "m", "sphere radius"),)
+    params += tuple(Variable(f"a{i}_N_per_m{i}", "Real", "parameter", float(a), f"N/m{i}" if i > 1 else "N/m",
+                             f"coefficient of s^{i} in the force polynomial P_n(s)")
+                    for i, a in enumerate(coefficients, start=1))
+    outputs = tuple(Variable(f"tip_force_{c}_N", "Real", "output", None, "N", f"contact force on the tip, spatial {c}")
+                    for c in "xyz")
+    outputs += (Variable("penetration_m", "Real", "output", None, "m", "R - D: depth of the tip inside the sphere"),)
+    return VariableTable("environment", params + _signals(TIP_POSITION, "input", (0.0,) * 3) + outputs)

@@ -1,0 +1,710 @@
+"""Pseudo-rigid-body (rigid-link) model of a two-tube concentric tube robot, built on Pinocchio.
+
+The second independent reference of the GVS model (after :mod:`reference.cosserat`). Only the
+robot description (:mod:`ctr_fmu.robot`, :mod:`ctr_fmu.errors`) is shared with the other models.
+Pinocchio does the kinematics and the joint and frame Jacobians; the elastic energy, its gradient
+and Hessian, the twist coordinates, the load Hessians and the solver are this module's own numpy
+code.
+
+Geometry and coordinates (SI units)
+-----------------------------------
+Spatial frame at the insertion orifice, x = insertion direction; tube 0 is the outer tube (length
+L1), tube 1 the inner one (L2); ``q_b = [D1, D2, a1, a2]``. Arc length ``s`` runs from the orifice;
+tube j's material point at ``s`` is ``X_j = s + D_j``. Inside the guide the tubes lie straight on
+the x axis and twist only.
+
+(R1) Links. The exposed backbone ``s in [0, l]``, ``l = L2 - D2``, is cut into ``N1`` overlap
+     segments of length ``h1 = lA / N1`` (``lA = L1 - D1``) and ``N2 = N - N1`` distal segments of
+     length ``h2 = (l - lA) / N2``, with boundaries ``sigma_k``; ``N1 ~ N lA / l`` is fixed for a
+     solve, so the link lengths and which tubes a segment holds follow (D1, D2) continuously.
+(R2) Kinematics (Pinocchio). An ``RX`` joint at the orifice (angle ``phi``) carries a straight half
+     link; a spherical joint at each segment midpoint ``s_k`` rotates by ``exp(theta_k)``
+     (rotation vector ``theta_k``, Pinocchio's quaternion coordinates). The chain's frame is the
+     inner tube's material frame (so the tip frame is the inner tube's tip frame); joints at
+     midpoints make the model second-order accurate in the link length.
+(R3) Strains, constant per segment. Inner tube ``u2_k = theta_k / h_k``. Outer tube (overlap only),
+     whose frame is the chain's rotated by ``Rx(chi)`` with nodal values ``chi_j`` at ``sigma_j``
+     (j = 0..N1): ``u1_k = Rx(cbar_k)^T theta_k / h1 + (chi_{k+1} - chi_k) / h1 e_x``,
+     ``cbar_k = (chi_k + chi_{k+1}) / 2`` (symmetric BCH of ``Rx(-chi_k) exp(theta_k) Rx(chi_{k+1})``).
+     The ``chi`` enter only the elastic energy; Pinocchio never sees them.
+(R4) Elastic energy, exact for the piecewise-constant strains (``C_j = diag(GJ_j, EI_j, EI_j)``,
+     precurvature ``u_j^o(X_j) = [0, k_y, k_z]`` in tube j's frame)::
+
+       E = sum_j [ 1/2 GJ_j / D_j (psi_j - a_j)^2 + 1/2 EI_j int_0^D_j |k_j^o|^2 dX ]
+         + sum_(j,k) [ 1/2 h_k (u_jk - ubar_jk)^T C_j (u_jk - ubar_jk)
+                       + 1/2 (int_k u_j^oT C_j u_j^o ds - h_k ubar_jk^T C_j ubar_jk) ]
+
+     with the orifice rolls ``psi_2 = phi`` (inner), ``psi_1 = phi + chi_0`` (outer), the segment
+     means ``ubar_jk = (1/h_k) int_k u_j^o ds`` and every integral by Gauss-Legendre quadrature split
+     where the precurvature starts. The guide terms are the straight twisted transmissions and the
+     straightening energy of the precurved tubes inside the guide.
+(R5) Gravity ``g``: ``V = sum_j 1/2 rho_j A_j (g . e_x) D_j^2`` (guide) ``- sum_b m_b g . c_b``
+     (links: body b is the straight piece between consecutive joints, its mass and centre ``c_b``
+     from the tubes it holds, its frame from Pinocchio).
+(R6) Tip force: ``Pi = E + V - f_s . r_tip``; ``frame="spatial"``: dead force ``f_s = F``;
+     ``frame="local"``: follower force ``f_s = R_tip F`` (tip body frame).
+(R7) Equilibrium ``r(x) = grad E + T^T G = 0`` for ``x = [phi, theta (3N), chi (N1+1)]``: ``G`` is
+     the generalized force (Pinocchio's tangent space: local angular velocities of the joints) of the
+     dead loads, ``G_i = -sum_p f_p . beta_i(p)`` with ``beta_i(p) = v_i + w_i x p`` the velocity
+     of load point ``p`` for DOF ``i`` from Pinocchio's joint Jacobians (a unit mass at the tip
+     under "gravity" ``f_s`` for the tip force, the link masses under ``g``), and
+     ``T = blockdiag(1, Jr(theta_k))`` maps rotation-vector rates to those angular velocities
+     (``Jr`` = right Jacobian of SO(3), Pinocchio's ``Jexp3``).
+(R8) Jacobian ``dr/dx = hess E + T^T (dG/dv) T + blockdiag(0, d(Jr_k^T G_k)/d theta_k)``, with the
+     serial-chain Hessian ``dG/dv`` of :func:`dead_load_terms` (equal to Pinocchio's
+     ``computeGeneralizedGravityDerivatives``, see the tests) and, for a follower force, the term
+     ``-(f_s x beta_i) . w_j`` of the rotating force. Solved by damped Newton with load continuation.
+(R9) Base loads: ``tau_aj = dPi/da_j``: ``tau_a1 = -GJ1/D1 (phi + chi_0 - a1)``,
+     ``tau_a2 = -GJ2/D2 (phi - a2)``. ``tau_Dj = -dPi/dD_j``: by the envelope theorem the derivative
+     of ``Pi`` over re-solved equilibria equals the partial derivative at fixed coordinates ``x``
+     (with ``f_s`` frozen at its equilibrium value), taken here by fourth-order central
+     differences of ``Pi`` over rebuilt chains. It contains the sleeve's configurational force.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from functools import cached_property
+
+import numpy as np
+import pinocchio as pin
+
+from ctr_fmu.errors import InvalidInputError
+from ctr_fmu.robot import Robot, validate_q_b
+
+FRAMES = ("local", "spatial")
+MIN_LINKS, MAX_LINKS = 4, 2000
+BLOCK_JOINTS = 8  # spherical joints per Pinocchio sub-model (see PinocchioChain)
+TOL = 1e-10  # |r| l / (EI1 + EI2): an integrated curvature error (rad)
+_GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)  # exact for precurvature up to degree 7
+_P = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # d(Rx(c)^T)/dc = P Rx(c)^T
+_CHI_MAP = np.array([[0.5, 0.5], [-1.0, 1.0]])  # (cbar, dchi) = _CHI_MAP (chi_k, chi_k+1)
+_FD_STEP = 1e-4  # m, step of the tau_D difference quotients
+_FD_OFFSETS = np.array([-2.0, -1.0, 1.0, 2.0])
+_FD_WEIGHTS = np.array([1.0, -8.0, 8.0, -1.0]) / 12.0
+_MAX_DIRECT = 12  # Newton iterations tried at full load before load continuation
+_MAX_NEWTON = 30
+_MIN_LOAD_STEP = 1.0 / 1024.0
+_MAX_STEP = 1.0  # rad, largest change of any angle in one Newton step
+
+
+# --------------------------------------------------------------------------------------------------
+# Rotation vectors
+# --------------------------------------------------------------------------------------------------
+
+def quaternions(theta: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` of ``exp(theta_k)``, shape (N, 4) (Pinocchio's order)."""
+    t = np.linalg.norm(theta, axis=1)
+    half_sinc = 0.5 * np.sinc(t / (2.0 * np.pi))  # sin(t/2)/t without cancellation
+    return np.column_stack([half_sinc[:, None] * theta, np.cos(0.5 * t)])
+
+
+def _series_or_closed(t, closed, series):
+    """``closed(t)`` for ``t >= 0.5``, the Taylor polynomial in ``t^2`` (coefficients ``series``) below."""
+    small = t < 0.5
+    ts = np.where(small, 1.0, t)
+    return np.where(small, np.polynomial.polynomial.polyval(t * t, series), closed(ts))
+
+
+def _jr_coefficients(t):
+    """``a = (1-cos t)/t^2``, ``b = (t-sin t)/t^3`` and ``alpha = a'(t)/t``, ``beta = b'(t)/t``."""
+    a = 0.5 * np.sinc(t / (2.0 * np.pi)) ** 2
+    b = _series_or_closed(t, lambda x: (x - np.sin(x)) / x**3,
+                          [1 / 6, -1 / 120, 1 / 5040, -1 / 362880, 1 / 39916800, -1 / 6227020800])
+    alpha = _series_or_closed(t, lambda x: (x * np.sin(x) - 2.0 + 2.0 * np.cos(x)) / x**4,
+                              [-1 / 12, 1 / 180, -1 / 6720, 1 / 453600, -1 / 47900160, 1 / 7264857600])
+    beta = _series_or_closed(t, lambda x: (x * (1.0 - np.cos(x)) - 3.0 * (x - np.sin(x))) / x**5,
+                             [-1 / 60, 1 / 1260, -1 / 60480, 1 / 4989600, -1 / 622702080, 1 / 108972864000])
+    return a, b, alpha, beta
+
+
+def _skew(v):
+    """``[v]x`` for ``v`` of shape (N, 3), shape (N, 3, 3)."""
+    S = np.zeros(v.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2], S[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    S[..., 1, 0], S[..., 2, 0], S[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    return S
+
+
+def right_jacobian(theta: np.ndarray) -> np.ndarray:
+    """Right Jacobian of SO(3), ``Jr = I - a [theta]x + b [theta]x^2`` (= ``pin.Jexp3``), (N, 3, 3):
+    ``exp(theta + d) = exp(theta) exp(Jr(theta) d + O(d^2))``."""
+    a, b, _, _ = _jr_coefficients(np.linalg.norm(theta, axis=1))
+    S = _skew(theta)
+    return np.eye(3) - a[:, None, None] * S + b[:, None, None] * (S @ S)
+
+
+def right_jacobian_transpose_derivative(theta: np.ndarray, g: np.ndarray) -> np.ndarray:
+    """``d(Jr(theta_k)^T g_k)/d theta_k`` at fixed ``g_k``, shape (N, 3, 3) (R8).
+
+    ``Jr^T g = g + a theta x g + b theta x (theta x g)`` with ``da/dtheta = alpha theta^T``,
+    ``d(theta x g)/dtheta = -[g]x`` and ``d(theta x (theta x g))/dtheta = (theta.g) I + theta g^T
+    - 2 g theta^T``.
+    """
+    a, b, alpha, beta = _jr_coefficients(np.linalg.norm(theta, axis=1))
+    tg = np.cross(theta, g)
+    ttg = np.cross(theta, tg)
+    dot = np.einsum("ki,ki->k", theta, g)
+    outer = lambda u, v: u[:, :, None] * v[:, None, :]  # noqa: E731
+    return (alpha[:, None, None] * outer(tg, theta) - a[:, None, None] * _skew(g)
+            + beta[:, None, None] * outer(ttg, theta)
+            + b[:, None, None] * (dot[:, None, None] * np.eye(3) + outer(theta, g) - 2.0 * outer(g, theta)))
+
+
+def _rx_transpose(c: np.ndarray) -> np.ndarray:
+    """``Rx(c_k)^T``, shape (N, 3, 3)."""
+    co, si = np.cos(c), np.sin(c)
+    R = np.zeros(c.shape + (3, 3))
+    R[:, 0, 0] = 1.0
+    R[:, 1, 1], R[:, 1, 2], R[:, 2, 1], R[:, 2, 2] = co, si, -si, co
+    return R
+
+
+# --------------------------------------------------------------------------------------------------
+# Tubes, precurvature integrals and link masses
+# --------------------------------------------------------------------------------------------------
+
+def _precurvature_integrals(precurvature, lo: np.ndarray, hi: np.ndarray):
+    """``int k^o dX`` (n, 2) and ``int |k^o|^2 dX`` (n,) over ``[lo, hi]`` in material abscissa, by
+    Gauss-Legendre quadrature on the two pieces split where the precurved part starts (R4)."""
+    corner = np.clip(precurvature.straight_length, lo, hi)
+    first, second = np.zeros((lo.size, 2)), np.zeros(lo.size)
+    for a, b in ((lo, corner), (corner, hi)):
+        X = 0.5 * (a + b)[:, None] + 0.5 * (b - a)[:, None] * _GAUSS_X
+        w = 0.5 * (b - a)[:, None] * _GAUSS_W
+        k = precurvature.vector(X)
+        first += np.einsum("kg,kgi->ki", w, k)
+        second += np.einsum("kg,kg->k", w, np.sum(k * k, axis=-1))
+    return first, second
+
+
+def _piece_masses(lo, hi, lA, rho_a_overlap, rho_a_distal):
+    """Mass and first moment about ``s = 0`` of the straight pieces ``[lo, hi]`` (R5); the material
+    is both tubes before ``lA`` and the inner tube alone after it."""
+    mid = np.clip(lA, lo, hi)
+    mass = rho_a_overlap * (mid - lo) + rho_a_distal * (hi - mid)
+    moment = (rho_a_overlap * (mid - lo) * 0.5 * (lo + mid) + rho_a_distal * (hi - mid) * 0.5 * (mid + hi))
+    return mass, moment
+
+
+class PinocchioChain:
+    """The joint chain of (R2) as Pinocchio sub-models of at most ``BLOCK_JOINTS`` joints each.
+
+    One Pinocchio model of the whole chain is not usable at large N: a Pinocchio 4.1 ``Data``
+    allocates four ``nv x nv x nv`` tensors (for second-order RNEA derivatives) whatever algorithm is
+    run, 7 GB at N = 200 (stack-of-tasks/pinocchio issue 2949). Block ``c`` is therefore its own
+    model, rooted at the frame of the last joint of block ``c - 1`` (block 0: the ``RX`` orifice
+    joint first); Pinocchio computes each block's joint placements and joint Jacobians
+    (``computeJointJacobians``) and they are composed here: ``oMi = B_c * cMi`` and
+    ``J = Ad(B_c) cJ`` with ``B_{c+1} = B_c * cM_last``.
+    ``placements[k]`` is the distance from the previous joint (or the orifice) to spherical joint k,
+    ``tip_offset`` that from the last joint to the tip frame.
+    """
+
+    def __init__(self, placements: np.ndarray, tip_offset: float):
+        self.N = len(placements)
+        self.blocks = []
+        for start in range(0, self.N, BLOCK_JOINTS):
+            model = pin.Model()
+            j = model.addJoint(0, pin.JointModelRX(), pin.SE3.Identity(), "orifice") if start == 0 else 0
+            for k in range(start, min(start + BLOCK_JOINTS, self.N)):
+                j = model.addJoint(j, pin.JointModelSpherical(), _along_x(placements[k]), f"s{k}")
+            self.blocks.append((model, model.createData(), start))
+        self.tip_placement = _along_x(tip_offset)
+
+    def _block_configuration(self, q_pin, c):
+        """Block ``c``'s slice of the full configuration ``[phi, quaternions (4N)]``."""
+        model, _, start = self.blocks[c]
+        lo = 0 if start == 0 else 1 + 4 * start
+        return q_pin[lo:lo + model.nq]
+
+    def kinematics(self, q_pin):
+        """Joint frames (rotations (N+1, 3, 3), origins (N+1, 3)), the spatial joint Jacobian
+        (nv, 6) with rows ``[v_i, w_i]`` (the twist of DOF i: angular velocity ``w_i`` and the velocity
+        ``v_i`` of the point at the orifice, Pinocchio's WORLD convention) and the tip frame (SE3)."""
+        base = pin.SE3.Identity()
+        rotations, origins, jacobian = [], [], []
+        for c, (model, data, _) in enumerate(self.blocks):
+            J = pin.computeJointJacobians(model, data, self._block_configuration(q_pin, c))
+            jacobian.append((base.toActionMatrix() @ J).T)
+            frames = [base * data.oMi[i] for i in range(1, model.njoints)]
+            rotations += [M.rotation for M in frames]
+            origins += [M.translation for M in frames]
+            base = frames[-1]
+        return np.array(rotations), np.array(origins), np.concatenate(jacobian), base * self.tip_placement
+
+
+def _along_x(d: float) -> pin.SE3:
+    return pin.SE3(np.eye(3), np.array([d, 0.0, 0.0]))
+
+
+def dead_load_terms(jacobian, dof_body, mass, first_moment, force, derivatives=True):
+    """Generalized force and tangent-space Hessian of a dead load group ``V = -force . S_0`` (R7, R8).
+
+    The group is point loads ``m_b force`` at points ``c_b`` of bodies ``b``; ``mass[b]`` and
+    ``first_moment[b]`` (``M_b = sum_{b' >= b} m_b'``, ``S_b = sum_{b' >= b} m_b' c_b'``) are suffix
+    sums over the bodies moved by the joint carrying body ``b``, ``dof_body[i]`` that body for DOF
+    ``i``; ``jacobian`` rows ``[v_i, w_i]`` are the DOF twists. Perturbing DOF ``j`` moves every body
+    from ``dof_body[j]`` on by the twist ``(v_j, w_j)``, which gives
+
+      ``G_i = -force . beta_i``,  ``beta_i = M_i v_i + w_i x S_i`` (load-point velocity)
+      ``dG_i/dv_j = -w_j . A_i`` if ``dof_body[j] <= dof_body[i]``, else ``-(force x w_i) . beta_j``,
+      ``A_i = M_i v_i x force + w_i x (S_i x force) + S_i x (force x w_i)``.
+
+    A unit mass at the tip (``M = 1``, ``S = r_tip``) gives the tip force, ``beta`` its LOCAL_WORLD_ALIGNED
+    linear Jacobian. The same as Pinocchio's ``computeGeneralizedGravity(Derivatives)`` on a single
+    model (checked in the tests). Returns ``(G, dG/dv or None, beta)``.
+    """
+    v, w = jacobian[:, :3], jacobian[:, 3:]
+    M, S = mass[dof_body], first_moment[dof_body]
+    beta = M[:, None] * v + np.cross(w, S)
+    G = -beta @ force
+    if not derivatives:
+        return G, None, beta
+    A = np.cross(M[:, None] * v, force) + np.cross(w, np.cross(S, force)) + np.cross(S, np.cross(force, w))
+    upstream = dof_body[None, :] <= dof_body[:, None]
+    H = -np.where(upstream, A @ w.T, np.cross(force, w) @ beta.T)
+    return G, H, beta
+
+
+# --------------------------------------------------------------------------------------------------
+# The chain at fixed base kinematics
+# --------------------------------------------------------------------------------------------------
+
+class Chain:
+    """The rigid-link discretisation at fixed ``q_b`` and link split ``(N1, N2)`` (R1, R2).
+
+    Holds the link geometry, the precurvature integrals, the link masses and the Pinocchio chain.
+    Coordinates ``x = [phi, theta (3N), chi (N1+1)]``.
+    """
+
+    def __init__(self, robot: Robot, q_b, n_overlap: int, n_distal: int):
+        self.robot = robot
+        self.q_b = np.array(q_b, dtype=float)
+        D1, D2 = self.q_b[:2]
+        outer, inner = robot.tubes
+        self.N1, self.N = int(n_overlap), int(n_overlap) + int(n_distal)
+        self.EI = np.array([outer.bending_stiffness, inner.bending_stiffness])
+        self.GJ = np.array([outer.torsional_stiffness, inner.torsional_stiffness])
+        self.rho_a = np.array([outer.mass_per_length, inner.mass_per_length])
+        self.lA, self.l = outer.length - D1, inner.length - D2
+        self.sigma = np.concatenate([np.linspace(0.0, self.lA, self.N1 + 1),
+                                     np.linspace(self.lA, self.l, self.N - self.N1 + 1)[1:]])
+        self.h = np.diff(self.sigma)
+        self.s = 0.5 * (self.sigma[:-1] + self.sigma[1:])
+        self._precurvature_terms(outer, inner, D1, D2)
+
+    def _precurvature_terms(self, outer, inner, D1, D2):
+        """Segment means ``ubar_jk`` (3-vectors), the constant energy of (R4) and the guide energy."""
+        lo, hi = self.sigma[:-1], self.sigma[1:]
+        self.ubar = []
+        self.constant_energy = 0.0
+        for j, (tube, D, n) in enumerate(((outer, D1, self.N1), (inner, D2, self.N))):
+            first, second = _precurvature_integrals(tube.precurvature, lo[:n] + D, hi[:n] + D)
+            mean = np.column_stack([np.zeros(n), first / self.h[:n, None]])
+            self.ubar.append(mean)
+            self.constant_energy += 0.5 * self.EI[j] * (second.sum() - np.sum(self.h[:n] * np.sum(mean**2, axis=1)))
+        guide = [_precurvature_integrals(t.precurvature, np.zeros(1), np.array([D]))[1][0]
+                 for t, D in ((outer, D1), (inner, D2))]
+        self.guide_energy = 0.5 * float(self.EI @ guide)
+
+    # ---- kinematics (R2) and link masses (R5) --------------------------------------------------
+
+    @cached_property
+    def pinocchio(self) -> PinocchioChain:
+        return PinocchioChain(np.diff(np.concatenate([[0.0], self.s])), self.l - self.s[-1])
+
+    @cached_property
+    def bodies(self):
+        """Masses (N+1,) and centre offsets along the body x axis (N+1,) of the straight bodies:
+        body 0 (on the orifice joint) spans ``[0, s_0]``, body ``k+1`` (on joint k) ``[s_k, s_k+1]``."""
+        starts = np.concatenate([[0.0], self.s])
+        ends = np.concatenate([self.s, [self.l]])
+        mass, moment = _piece_masses(starts, ends, self.lA, self.rho_a.sum(), self.rho_a[1])
+        return mass, moment / mass - starts
+
+    @cached_property
+    def dof_body(self) -> np.ndarray:
+        """For each DOF, the first body its joint moves (the joint's own body)."""
+        return np.concatenate([[0], np.repeat(np.arange(1, self.N + 1), 3)])
+
+    # ---- coordinates ---------------------------------------------------------------------------
+
+    @property
+    def nx(self) -> int:
+        return 1 + 3 * self.N + self.N1 + 1
+
+    def split(self, x):
+        """``(phi, theta (N, 3), chi (N1+1,))``."""
+        return x[0], x[1:1 + 3 * self.N].reshape(self.N, 3), x[1 + 3 * self.N:]
+
+    def q_pin(self, x) -> np.ndarray:
+        """Pinocchio configuration ``[phi, quaternions(theta)]``."""
+        phi, theta, _ = self.split(x)
+        return np.concatenate([[phi], quaternions(theta).ravel()])
+
+    def initial_guess(self) -> np.ndarray:
+        """Unloaded, torsion-free guess: ``phi = a2``, ``chi = a1 - a2``, and the stiffness-weighted
+        precurvature ``(EI2 ubar2 + EI1 Rx(chi) ubar1)/(EI1 + EI2)`` in the overlap, ``ubar2`` beyond."""
+        a1, a2 = self.q_b[2:]
+        chi = a1 - a2
+        u = self.ubar[1].copy()
+        u1 = self.ubar[0] @ _rx_transpose(np.array([chi]))[0]  # rows: Rx(chi) ubar1
+        u[:self.N1] = (self.EI[1] * u[:self.N1] + self.EI[0] * u1) / self.EI.sum()
+        return np.concatenate([[a2], (self.h[:, None] * u).ravel(), np.full(self.N1 + 1, chi)])
+
+    # ---- elastic energy (R4), gradient and Hessian --------------------------------------------
+
+    def _outer_strain(self, x):
+        """Overlap pieces of (R3): ``Rx(cbar)^T``, ``w = theta/h1``, ``u1`` and ``m1 = C1 (u1 - ubar1)``."""
+        _, theta, chi = self.split(x)
+        n, h = self.N1, self.h[0]
+        Rt = _rx_transpose(0.5 * (chi[:-1] + chi[1:]))
+        w = theta[:n] / h
+        u1 = np.einsum("kij,kj->ki", Rt, w)
+        u1[:, 0] += np.diff(chi) / h
+        m1 = self._C(0) * (u1 - self.ubar[0])
+        return Rt, w, u1, m1
+
+    def _C(self, j):
+        return np.array([self.GJ[j], self.EI[j], self.EI[j]])
+
+    def _guide_torsion(self, x):
+        """Torsional moments in the guide ``GJ_j/D_j (psi_j - a_j)`` of the outer and inner tube."""
+        phi, _, chi = self.split(x)
+        D1, D2, a1, a2 = self.q_b
+        return np.array([self.GJ[0] / D1 * (phi + chi[0] - a1), self.GJ[1] / D2 * (phi - a2)])
+
+    def elastic_energy(self, x) -> float:
+        """``E`` of (R4)."""
+        _, theta, _ = self.split(x)
+        _, _, u1, m1 = self._outer_strain(x)
+        e2 = theta / self.h[:, None] - self.ubar[1]
+        torsion = self._guide_torsion(x)
+        D = self.q_b[:2]
+        return float(self.guide_energy + self.constant_energy + 0.5 * np.sum(D * torsion**2 / self.GJ)
+                     + 0.5 * np.sum(self.h[:, None] * self._C(1) * e2**2)
+                     + 0.5 * self.h[0] * np.sum(m1 * (u1 - self.ubar[0])))
+
+    def elastic_gradient(self, x) -> np.ndarray:
+        """``dE/dx``: inner moment ``m2_k``, outer moment ``Rx(cbar) m1_k`` on ``theta_k``; the ``chi``
+        rows from ``dE/dcbar = h1 m1 . P Rx^T w`` and ``dE/ddchi = m1_x`` (R3, R4)."""
+        _, theta, _ = self.split(x)
+        N, n, h = self.N, self.N1, self.h[0]
+        Rt, w, _, m1 = self._outer_strain(x)
+        g_theta = self._C(1) * (theta / self.h[:, None] - self.ubar[1])
+        g_theta[:n] += np.einsum("kji,kj->ki", Rt, m1)
+        g_c = h * np.einsum("ki,ij,kjl,kl->k", m1, _P, Rt, w)
+        g_chi = np.zeros(n + 1)
+        g_chi[:-1] += 0.5 * g_c - m1[:, 0]
+        g_chi[1:] += 0.5 * g_c + m1[:, 0]
+        t1, t2 = self._guide_torsion(x)
+        g_chi[0] += t1
+        return np.concatenate([[t1 + t2], g_theta.ravel(), g_chi])
+
+    def elastic_hessian(self, x) -> np.ndarray:
+        """``d^2E/dx^2`` (dense). Per overlap segment in ``z = (theta, cbar, dchi)``:
+        ``h1 J^T C1 J`` with ``J = [Rx^T/h1, P Rx^T w, e_x/h1]``, plus ``Rx P^T m1`` in (theta, cbar) and
+        ``h1 m1 . P P Rx^T w`` in (cbar, cbar); mapped to ``(theta, chi_k, chi_k+1)``; plus ``C2/h_k``."""
+        N, n, h = self.N, self.N1, self.h[0]
+        H = np.zeros((self.nx, self.nx))
+        idx = 1 + 3 * np.arange(N)[:, None] + np.arange(3)
+        H[idx[:, :, None], idx[:, None, :]] += np.einsum("k,ij->kij", 1.0 / self.h, np.diag(self._C(1)))
+        Rt, w, _, m1 = self._outer_strain(x)
+        J = np.zeros((n, 3, 5))
+        J[:, :, :3] = Rt / h
+        J[:, :, 3] = np.einsum("ij,kjl,kl->ki", _P, Rt, w)
+        J[:, 0, 4] = 1.0 / h
+        Hz = h * np.einsum("kai,a,kaj->kij", J, self._C(0), J)
+        cross = np.einsum("kji,jl,kl->ki", Rt, _P.T, m1)  # Rx P^T m1
+        Hz[:, :3, 3] += cross
+        Hz[:, 3, :3] += cross
+        Hz[:, 3, 3] += h * np.einsum("ki,ij,jl,klm,km->k", m1, _P, _P, Rt, w)
+        B = np.zeros((5, 5))
+        B[:3, :3], B[3:, 3:] = np.eye(3), _CHI_MAP
+        Hy = np.einsum("ai,kab,bj->kij", B, Hz, B)
+        local = np.concatenate([idx[:n], 1 + 3 * N + np.arange(n)[:, None] + np.arange(2)], axis=1)
+        np.add.at(H, (local[:, :, None], local[:, None, :]), Hy)
+        k1, k2 = self.GJ / self.q_b[:2]
+        ic = 1 + 3 * N
+        H[0, 0] += k1 + k2
+        H[0, ic] += k1
+        H[ic, 0] += k1
+        H[ic, ic] += k1
+        return H
+
+    # ---- loads (R5-R8) ---------------------------------------------------------------------------
+
+    def tip(self, x) -> pin.SE3:
+        """Tip frame (inner tube's material frame at its tip)."""
+        return self.pinocchio.kinematics(self.q_pin(x))[3]
+
+    def spatial_force(self, x, force, frame) -> np.ndarray:
+        """``f_s`` of (R6)."""
+        return np.asarray(force, float) if frame == "spatial" else self.tip(x).rotation @ force
+
+    def _load_groups(self, kinematics, f_s, gravity):
+        """Dead load groups ``(mass suffix sums, first-moment suffix sums, force)``: the tip force as a
+        unit mass at the tip, and the link weights (R5, R6)."""
+        rotations, origins, _, tip = kinematics
+        groups = [(np.ones(self.N + 1), np.tile(tip.translation, (self.N + 1, 1)), f_s)]
+        if gravity is not None:
+            mass, offset = self.bodies
+            moments = mass[:, None] * (origins + offset[:, None] * rotations[:, :, 0])
+            groups.append((np.cumsum(mass[::-1])[::-1], np.cumsum(moments[::-1], axis=0)[::-1], gravity))
+        return groups
+
+    def _load_terms(self, x, force, frame, gravity, derivatives):
+        """Generalized force ``G`` of the loads in Pinocchio's tangent space and, with ``derivatives``,
+        its Jacobian ``dG/dv`` including the follower term ``-(f_s x beta_tip) w^T`` (R7, R8)."""
+        kinematics = self.pinocchio.kinematics(self.q_pin(x))
+        f_s = np.asarray(force, float) if frame == "spatial" else kinematics[3].rotation @ force
+        G, dG = 0.0, 0.0
+        for k, (mass, moment, load) in enumerate(self._load_groups(kinematics, f_s, gravity)):
+            G_k, dG_k, beta = dead_load_terms(kinematics[2], self.dof_body, mass, moment, load, derivatives)
+            G, dG = G + G_k, (dG + dG_k if derivatives else None)
+            if derivatives and k == 0 and frame == "local":
+                dG -= np.cross(f_s, beta) @ kinematics[2][:, 3:].T
+        return G, dG
+
+    def load_gradient(self, x, force, frame, gravity) -> np.ndarray:
+        """``T^T G`` on the ``(phi, theta)`` rows, zero on ``chi`` (R7)."""
+        _, theta, _ = self.split(x)
+        G, _ = self._load_terms(x, force, frame, gravity, derivatives=False)
+        out = np.zeros(self.nx)
+        out[0] = G[0]
+        out[1:1 + 3 * self.N] = np.einsum("kij,ki->kj", right_jacobian(theta), G[1:].reshape(-1, 3)).ravel()
+        return out
+
+    def load_jacobian(self, x, force, frame, gravity) -> np.ndarray:
+        """``T^T (dG/dv) T + blockdiag(0, d(Jr_k^T G_k)/dtheta_k)`` on the ``(phi, theta)`` block (R8)."""
+        _, theta, _ = self.split(x)
+        G, dG = self._load_terms(x, force, frame, gravity, derivatives=True)
+        N = self.N
+        Jr = right_jacobian(theta)
+        idx = 1 + 3 * np.arange(N)[:, None] + np.arange(3)
+        H = np.zeros((self.nx, self.nx))
+        H[:1 + 3 * N, :1 + 3 * N] = _block_congruence(dG, Jr)
+        H[idx[:, :, None], idx[:, None, :]] += right_jacobian_transpose_derivative(theta, G[1:].reshape(-1, 3))
+        return H
+
+    def residual(self, x, force, frame, gravity) -> np.ndarray:
+        """``r(x)`` of (R7)."""
+        return self.elastic_gradient(x) + self.load_gradient(x, force, frame, gravity)
+
+    def jacobian(self, x, force, frame, gravity) -> np.ndarray:
+        """``dr/dx`` of (R8)."""
+        return self.elastic_hessian(x) + self.load_jacobian(x, force, frame, gravity)
+
+    def potential(self, x, f_s, gravity) -> float:
+        """``Pi = E + V - f_s . r_tip`` of (R5, R6) for a spatially fixed ``f_s``."""
+        kinematics = self.pinocchio.kinematics(self.q_pin(x))
+        value = self.elastic_energy(x)
+        for _, moment, load in self._load_groups(kinematics, f_s, gravity):
+            value -= float(load @ moment[0])
+        if gravity is not None:
+            value += 0.5 * gravity[0] * float(self.rho_a @ self.q_b[:2] ** 2)
+        return value
+
+    # ---- base loads (R9) and shape -------------------------------------------------------------
+
+    def base_torques(self, x) -> np.ndarray:
+        """``[tau_a1, tau_a2] = dPi/da``: minus the guide torsional moments."""
+        return -self._guide_torsion(x)
+
+    def moved(self, j: int, dD: float) -> "Chain":
+        """The chain with ``D_j`` increased by ``dD`` and the same link split."""
+        q_b = self.q_b.copy()
+        q_b[j] += dD
+        return Chain(self.robot, q_b, self.N1, self.N - self.N1)
+
+    def fd_margins(self, j: int) -> tuple[float, float]:
+        """How far ``D_j`` may decrease / increase with the guide and both link sections non-empty."""
+        distal = self.l - self.lA
+        return (min(self.q_b[0], distal), self.lA) if j == 0 else (self.q_b[1], distal)
+
+    def insertion_forces(self, x, f_s, gravity) -> np.ndarray:
+        """``tau_Dj = -dPi/dD_j`` at fixed ``x`` and ``f_s`` (R9), fourth-order central differences."""
+        tau = np.zeros(2)
+        for j in (0, 1):
+            step = min(_FD_STEP, 0.2 * min(self.fd_margins(j)))
+            pis = [self.moved(j, o * step).potential(x, f_s, gravity) for o in _FD_OFFSETS]
+            tau[j] = -float(_FD_WEIGHTS @ pis) / step
+        return tau
+
+    def joint_frames(self, x):
+        """Arc lengths where the bodies start (N+1,), their origins (N+1, 3) and x axes (N+1, 3)."""
+        rotations, origins, _, _ = self.pinocchio.kinematics(self.q_pin(x))
+        return np.concatenate([[0.0], self.s]), origins, rotations[:, :, 0]
+
+
+def _block_congruence(dG, Jr):
+    """``T^T dG T`` for ``T = blockdiag(1, Jr_0, ..., Jr_{N-1})`` without forming dense products."""
+    N = Jr.shape[0]
+    out = np.empty_like(dG)
+    out[0, 0] = dG[0, 0]
+    out[0, 1:] = np.einsum("lb,lbj->lj", dG[0, 1:].reshape(N, 3), Jr).ravel()
+    out[1:, 0] = np.einsum("kai,ka->ki", Jr, dG[1:, 0].reshape(N, 3)).ravel()
+    blocks = dG[1:, 1:].reshape(N, 3, N, 3)
+    inner = np.einsum("kai,kalb->kilb", Jr, blocks)
+    out[1:, 1:] = np.einsum("kilb,lbj->kilj", inner, Jr).reshape(3 * N, 3 * N)
+    return out
+
+
+# --------------------------------------------------------------------------------------------------
+# Solver
+# --------------------------------------------------------------------------------------------------
+
+@dataclass
+class _Loads:
+    force: np.ndarray
+    frame: str
+    gravity: np.ndarray | None
+
+    def scaled(self, lam: float) -> "_Loads":
+        return replace(self, force=lam * self.force, gravity=None if self.gravity is None else lam * self.gravity)
+
+
+def _residual_norm(chain: Chain, r) -> float:
+    """``|r|_2 l / (EI1 + EI2)`` (rad)."""
+    return float(np.linalg.norm(r)) * chain.l / chain.EI.sum()
+
+
+def _newton(chain: Chain, loads: _Loads, x0, max_iter: int):
+    """Newton on (R7) with the exact Jacobian (R8), each angle's step capped at ``_MAX_STEP`` and a
+    backtracking line search on ``|r|``. Returns ``(x, converged, residual_norm, iterations)``."""
+    x = np.array(x0, dtype=float)
+    args = (loads.force, loads.frame, loads.gravity)
+    r = chain.residual(x, *args)
+    norm = _residual_norm(chain, r)
+    for it in range(max_iter):
+        if not np.isfinite(norm) or norm <= TOL:
+            return x, bool(norm <= TOL), norm, it
+        dx = np.linalg.solve(chain.jacobian(x, *args), -r)
+        dx *= min(1.0, _MAX_STEP / np.abs(dx).max())
+        t = 1.0
+        while t >= 1.0 / 64.0:
+            r_t = chain.residual(x + t * dx, *args)
+            norm_t = _residual_norm(chain, r_t)
+            if norm_t < (1.0 - 1e-4 * t) * norm:
+                break
+            t *= 0.5
+        else:
+            return x, False, norm, it + 1
+        x, r, norm = x + t * dx, r_t, norm_t
+    return x, bool(norm <= TOL), norm, max_iter
+
+
+def _solve(chain: Chain, loads: _Loads, guess=None):
+    """Newton at full load from ``guess`` (default: the unloaded guess); if that fails, continuation
+    in the load factor from the unloaded equilibrium with a secant predictor and step halving."""
+    x0 = chain.initial_guess() if guess is None else guess
+    x, ok, norm, iterations = _newton(chain, loads, x0, _MAX_DIRECT)
+    if ok:
+        return x, True, norm, iterations
+    x, ok, norm, n = _newton(chain, loads.scaled(0.0), chain.initial_guess(), _MAX_NEWTON)
+    iterations += n
+    lam, step, slope = 0.0, 0.5, np.zeros_like(x)
+    while ok and lam < 1.0 and step >= _MIN_LOAD_STEP:
+        trial = min(1.0, lam + step)
+        x_new, ok_new, norm, n = _newton(chain, loads.scaled(trial), x + slope * (trial - lam), _MAX_NEWTON)
+        iterations += n
+        if ok_new:
+            slope, x, lam, step = (x_new - x) / (trial - lam), x_new, trial, 2.0 * (trial - lam)
+        else:
+            step = 0.5 * (trial - lam)
+    converged = ok and lam == 1.0
+    if not converged:
+        norm = _residual_norm(chain, chain.residual(x, loads.force, loads.frame, loads.gravity))
+    return x, converged, norm, iterations
+
+
+# --------------------------------------------------------------------------------------------------
+# Entry point
+# --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RigidLinkResult:
+    """Forward statics of the rigid-link reference (SI units).
+
+    ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]`` (axial base forces positive toward the
+    orifice, base torques about +x); ``energy`` = elastic energy ``E`` of (R4); ``residual_norm`` =
+    ``|r| l / (EI1 + EI2)`` of (R7); ``iterations`` = Newton iterations including load continuation.
+    If not converged the fields hold the last iterate.
+    """
+
+    q_b: np.ndarray
+    tau_b: np.ndarray
+    tip_position: np.ndarray
+    tip_rotation: np.ndarray
+    energy: float
+    converged: bool
+    residual_norm: float
+    iterations: int
+    links: int
+    coordinates: np.ndarray = field(repr=False)
+    _chain: Chain = field(repr=False, compare=False)
+
+    def backbone(self, num: int = 50) -> np.ndarray:
+        """``(num, 3)`` positions along the inner tube from its base (x = -D2) to its tip, evenly spaced
+        in its material abscissa: straight in the guide, the straight links outside."""
+        chain = self._chain
+        s = np.linspace(0.0, chain.robot.inner.length, int(num)) - chain.q_b[1]
+        starts, origins, axes = chain.joint_frames(self.coordinates)
+        b = np.clip(np.searchsorted(starts, s, side="right") - 1, 0, chain.N)
+        out = origins[b] + (s - starts[b])[:, None] * axes[b]
+        guide = s < 0.0
+        out[guide] = np.column_stack([s[guide], np.zeros((guide.sum(), 2))])
+        return out
+
+
+def _check_vector(name, value) -> np.ndarray:
+    try:
+        v = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(name, value, "a 3-vector of numbers") from None
+    if v.shape != (3,):
+        raise InvalidInputError(name, np.shape(value), "a 3-vector")
+    for k in range(3):
+        if not np.isfinite(v[k]):
+            raise InvalidInputError(f"{name}[{k}]", v[k], "finite (not NaN or infinite)")
+    return v
+
+
+def link_split(robot: Robot, q_b, links: int) -> tuple[int, int]:
+    """``(N1, N2)``: the overlap gets ``round(N lA / l)`` links, each section at least one (R1)."""
+    lA, l = robot.outer.length - q_b[0], robot.inner.length - q_b[1]
+    n1 = int(min(max(round(links * lA / l), 1), links - 1))
+    return n1, links - n1
+
+
+def _prepare(robot, q_b, tip_force, frame, links, gravity):
+    q = validate_q_b(robot, q_b)
+    if q[0] <= 0.0:
+        raise InvalidInputError("q_b[0] (D1)", q[0], "> 0 m for the rigid-link model (its guide is a torsion "
+                                "spring of stiffness GJ1/D1)")
+    force = _check_vector("tip_force", tip_force)
+    if frame not in FRAMES:
+        raise InvalidInputError("frame", frame, f"one of {FRAMES}")
+    if isinstance(links, bool) or not isinstance(links, (int, np.integer)) or not MIN_LINKS <= links <= MAX_LINKS:
+        raise InvalidInputError("links", links, f"an integer in [{MIN_LINKS}, {MAX_LINKS}]")
+    g = None if gravity is None else _check_vector("gravity", gravity)
+    return q, _Loads(force, frame, g)
+
+
+def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", links: int = 100,
+            gravity=None) -> RigidLinkResult:
+    """Equilibrium and base loads of the ``links``-link model for base kinematics ``q_b`` (m, rad) and
+    a tip force (N): ``frame="local"`` tip body frame (follower), ``"spatial"`` orifice frame.
+    ``gravity``: spatial acceleration (m/s^2) or None."""
+    q, loads = _prepare(robot, q_b, tip_force, frame, links, gravity)
+    chain = Chain(robot, q, *link_split(robot, q, links))
+    x, converged, norm, iterations = _solve(chain, loads)
+    f_s = chain.spatial_force(x, loads.force, frame)
+    tip = chain.tip(x)
+    tau_D = chain.insertion_forces(x, f_s, loads.gravity)
+    tau_b = np.concatenate([tau_D, chain.base_torques(x)])
+    return RigidLinkResult(
+        q_b=q, tau_b=tau_b, tip_position=tip.translation.copy(), tip_rotation=tip.rotation.copy(),
+        energy=chain.elastic_energy(x), converged=bool(converged and np.isfinite(tau_b).all()),
+        residual_norm=norm, iterations=iterations, links=int(links), coordinates=x, _chain=chain)
