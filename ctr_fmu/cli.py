@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -105,6 +106,61 @@ def cmd_table2(args):
     return 0 if ok else 1
 
 
+def cmd_estimate(args):
+    from .estimation import estimate
+
+    robot = _robot(args)
+    tau = np.array(args.tau_b)
+    est = estimate(robot, _q_b(args), tau, method=args.method, frame=args.frame, variant=args.variant,
+                   reading_std=None if args.noise_n is None else _study_std(args))
+    if args.json:
+        print(json.dumps(est.to_dict(), indent=2))
+    else:
+        print(f"converged      {est.converged}  (misfit {est.residual_norm:.2e} reading_std, {est.iterations} iterations)")
+        if est.message and est.message != "converged":
+            print(f"               {est.message}")
+        for name, f, sd in zip("xyz", est.tip_force, est.std):
+            print(f"F_{name}  [N]      {f: .6f}  +- {sd:.2e}")
+        x, y, z = est.equilibrium.tip_position * 1e3
+        print(f"tip     [mm]   ({x:.4f}, {y:.4f}, {z:.4f})")
+        print(f"observable     {est.observable} (condition number {est.condition_number:.3g}), unique {est.unique}")
+    return 0 if est.converged else 1
+
+
+def _study_std(args):
+    from .study import reading_std
+
+    return reading_std(args.noise_n, args.lever_arm_mm * 1e-3)
+
+
+def cmd_estimate_study(args):
+    from .seed import TABLE2_Q_B
+    from .study import plot, report, run_study
+
+    robot = _robot(args)
+    q_b = TABLE2_Q_B if args.d_mm is None else _q_b(args)
+    t0 = time.perf_counter()
+    study = run_study(robot, q_b, samples=args.samples, seed=args.seed, force_range=args.force_range_n,
+                      frame=args.frame, noise_n=args.noise_n, lever_arm=args.lever_arm_mm * 1e-3,
+                      executor=None if args.workers != 1 else _Serial())
+    print(report(study))
+    print(f"wall time {time.perf_counter() - t0:.1f} s")
+    plot(study, args.plot)
+    print(f"plot written to {args.plot}", file=sys.stderr)
+    return 0 if study.converged == len(study.samples) else 1
+
+
+class _Serial:
+    """A minimal in-process executor (``--workers 1``): same interface, no processes."""
+
+    def submit(self, fn, *a):
+        from concurrent.futures import Future
+
+        fut = Future()
+        fut.set_result(fn(*a))
+        return fut
+
+
 def cmd_bench(args):
     from .bench import main as bench_main
 
@@ -132,6 +188,33 @@ def build_parser():
     p.add_argument("--json", default=None, metavar="FILE.json")
     p.add_argument("--plot", default=None, metavar="FILE.png")
     p.set_defaults(func=cmd_table2)
+
+    p = sub.add_parser("estimate", help="estimate shape and tip force from base kinematics and base loads")
+    _add_robot_args(p)
+    p.add_argument("--d-mm", type=float, nargs=2, default=[40.0, 80.0], metavar=("D1", "D2"))
+    p.add_argument("--alpha-deg", type=float, nargs=2, default=[0.0, 0.0], metavar=("A1", "A2"))
+    p.add_argument("--tau-b", type=float, nargs=4, required=True, metavar=("TAU_D1_N", "TAU_D2_N", "TAU_A1_NM", "TAU_A2_NM"))
+    p.add_argument("--method", choices=("lm", "summed"), default="lm")
+    p.add_argument("--frame", choices=("local", "spatial"), default="local")
+    p.add_argument("--variant", choices=("energy", "projection"), default="energy")
+    p.add_argument("--noise-n", type=float, default=None, help="reading noise std on the forces (N)")
+    p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_estimate)
+
+    p = sub.add_parser("estimate-study", help="the seed's Fig. 3: random tip forces, forward, then estimate")
+    _add_robot_args(p)
+    p.add_argument("--samples", type=int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--force-range-n", type=float, default=5.0, help="forces uniform in [-R, R] N per axis")
+    p.add_argument("--d-mm", type=float, nargs=2, default=None, metavar=("D1", "D2"))
+    p.add_argument("--alpha-deg", type=float, nargs=2, default=[0.0, 0.0], metavar=("A1", "A2"))
+    p.add_argument("--frame", choices=("local", "spatial"), default="local")
+    p.add_argument("--noise-n", type=float, default=0.0, help="Gaussian reading noise on the forces (N)")
+    p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
+    p.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
+    p.add_argument("--plot", default="estimate_study.png", metavar="FILE.png")
+    p.set_defaults(func=cmd_estimate_study)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")
     p.add_argument("--repeats", type=int, default=50)

@@ -1,0 +1,37 @@
+"""The seed's Fig. 3 study through a process pool, and the estimation command line."""
+
+import json
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+from ctr_fmu.cli import main
+from ctr_fmu.study import report, run_study
+
+from conftest import TABLE2_Q_B
+
+
+def test_fifty_random_forces_round_trip_through_a_process_pool(robot):
+    """Seed III-B: 50/50 random tip forces in [-5, 5] N per axis estimated with negligible error."""
+    with ProcessPoolExecutor(max_workers=2) as pool:
+        study = run_study(robot, TABLE2_Q_B, samples=50, seed=0, executor=pool, progress=False)
+    assert study.converged == 50, report(study)
+    assert max(s.force_error for s in study.samples) < 1e-6
+    assert max(s.tip_error for s in study.samples) < 1e-6
+    assert "converged: 50/50" in report(study)
+
+
+def test_estimate_command_json(robot, capsys):
+    from ctr_fmu import forward
+
+    eq = forward(robot, TABLE2_Q_B, [0.3, -0.2, 0.4])
+    code = main(["estimate", "--d-mm", "40", "80", "--alpha-deg", "0", "0", "--json",
+                 "--tau-b", *[repr(float(v)) for v in eq.tau_b]])
+    out = json.loads(capsys.readouterr().out)
+    assert code == 0 and out["converged"]
+    assert np.allclose(out["tip_force_N"], [0.3, -0.2, 0.4], atol=1e-6)
+
+
+def test_estimate_command_rejects_bad_readings(capsys):
+    code = main(["estimate", "--tau-b", "nan", "0", "0", "0"])
+    assert code == 2 and "tau_b[0]" in capsys.readouterr().err
