@@ -60,6 +60,33 @@ def _gvs_rows(robot, label, repeats, reference_tips):
     return np.median(cold), np.median(warm), max(err)
 
 
+def _estimation_rows(robot, repeats):
+    """Cold estimates of the Table II loads, and warm tracking steps (readings of a slowly moving,
+    slowly loaded robot, each step warm-started from the last)."""
+    from .estimation import estimate
+
+    cold = []
+    for force, _ in TABLE2:
+        eq = forward(robot, TABLE2_Q_B, force)
+        cold.append(median_time(lambda: estimate(robot, TABLE2_Q_B, eq.tau_b), max(3, repeats // 5)))
+    path = [(TABLE2_Q_B + np.array([1e-4 * k, 0.0, 2e-3 * k, 0.0]), np.array([0.5, 0.5, 0.5]) * (1 + 0.01 * k))
+            for k in range(repeats + 2)]
+    eqs, e = [], None
+    for q_b, F in path:
+        e = forward(robot, q_b, F, guess=e)
+        eqs.append(e)
+    for method in ("lm", "summed"):
+        prev = estimate(robot, path[0][0], eqs[0].tau_b)
+        times = []
+        for (q_b, _), eq in zip(path[1:], eqs[1:]):
+            t0 = time.perf_counter()
+            prev = estimate(robot, q_b, eq.tau_b, method=method, guess=prev)
+            times.append(time.perf_counter() - t0)
+        print(f"estimation ({method}): warm tracking step {np.median(times[1:]) * 1e3:6.2f} ms "
+              f"(0.1 mm, 0.1 deg and 1 % force per step)" + (f" | cold estimate {np.median(cold) * 1e3:6.1f} ms "
+                                                             f"(max {max(cold) * 1e3:.1f})" if method == "lm" else ""))
+
+
 def main(repeats: int = 50) -> int:
     from reference import cosserat
 
@@ -72,6 +99,7 @@ def main(repeats: int = 50) -> int:
     for order, steps in ((1, None), (2, None), (3, (4, 6, 32, 16))):
         r = robot.with_discretisation(basis_order=order, steps=steps)
         rows[order] = _gvs_rows(r, f"order {order}, steps {r.discretisation.steps}", repeats, ref_tips)
+    _estimation_rows(robot, repeats)
     cos_times, cos_err = {}, {}
     for rtol in (1e-6, 1e-8):
         ts, errs = [], []

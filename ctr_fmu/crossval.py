@@ -34,11 +34,11 @@ QUANTITIES = ("tip_m", "tau_D_N", "tau_a_Nm")
 NOISE_FLOOR = (1e-12, 1e-10, 1e-12)  # below these an error is round-off (no order is computed)
 
 # Stated tolerances. GVS at its highest order against Cosserat; the rigid-link model against both:
-# its measured worst errors over the full case set are 0.06 m/N^2 (tip), 0.6 N/N^2 (tau_D) and
-# 0.036 N m/N^2 (tau_a); the bound is three times that, and never looser than the issue's aims
-# (0.1 mm, 1e-4 N m).
+# its measured worst errors over the full case set, N = 25...200, are 0.09 m/N^2 (tip), 0.88 N/N^2
+# (tau_D) and 0.019 N m/N^2 (tau_a); the bound is about three times that, and never looser than
+# the issue's aims (0.1 mm, 1e-4 N m).
 GVS_TOLERANCE = {"tip_m": 1e-6, "tau_D_N": 1e-4, "tau_a_Nm": 1e-5}
-RIGID_LINK_CONSTANT = {"tip_m": 0.2, "tau_D_N": 2.0, "tau_a_Nm": 0.1}
+RIGID_LINK_CONSTANT = {"tip_m": 0.3, "tau_D_N": 3.0, "tau_a_Nm": 0.06}
 AIM = {"tip_m": 1e-4, "tau_D_N": math.inf, "tau_a_Nm": 1e-4}
 EXPECTED_ORDER = (1.7, 2.3)
 PROJECTION_MIN_GAP = 1e-2  # N: the projection variant's tau_D must differ at least this much
@@ -130,7 +130,11 @@ def _convergence(solved, key, sizes) -> dict:
 
 
 def _check(claim, value, bound, passed=None) -> dict:
-    return {"claim": claim, "value": value, "bound": bound, "passed": bool(value <= bound if passed is None else passed)}
+    """A claim with its measured value; ``bound`` is the upper limit unless ``passed`` (with ``bound``
+    then a text) is given."""
+    if passed is None:
+        passed, bound = value <= bound, f"<= {bound:.3g}"
+    return {"claim": claim, "value": float(value), "bound": bound, "passed": bool(passed)}
 
 
 def _checks(solved, links, basis_orders, rl_conv) -> list:
@@ -148,7 +152,7 @@ def _checks(solved, links, basis_orders, rl_conv) -> list:
             checks.append(_check(f"{q}: {name}", max(d[q] for d in diffs), bound))
     gap = min(_differences(s["projection"], s["cosserat"])["tau_D_N"] for s in solved)
     checks.append(_check("tau_D_N: projection variant differs from Cosserat (smallest gap over the cases)",
-                         gap, PROJECTION_MIN_GAP, passed=gap >= PROJECTION_MIN_GAP))
+                         gap, f">= {PROJECTION_MIN_GAP:g}", passed=gap >= PROJECTION_MIN_GAP))
     same = max(max(_differences(s["projection"], s["gvs"][top])[q] for s in solved) for q in ("tip_m", "tau_a_Nm"))
     checks.append(_check("tip_m, tau_a_Nm: projection variant equals the energy variant", same, 1e-9))
     if len(links) > 1:
@@ -157,9 +161,9 @@ def _checks(solved, links, basis_orders, rl_conv) -> list:
             lo, hi = EXPECTED_ORDER
             if order is not None:
                 checks.append(_check(f"{q}: rigid-link observed order, N={links[-2]}->{links[-1]}", order,
-                                     hi, passed=lo <= order <= hi))
-    converged = all(r["converged"] for s in solved for r in _records(s))
-    checks.append(_check("every solve converged", float(not converged), 0.0))
+                                     f"in [{lo}, {hi}]", passed=lo <= order <= hi))
+    failed = sum(not r["converged"] for s in solved for r in _records(s))
+    checks.append(_check("number of solves that did not converge", failed, 0))
     return checks
 
 
@@ -233,10 +237,16 @@ def _convergence_table(title, label, conv) -> list:
     return lines
 
 
-def _gvs_ratios(conv) -> str:
-    w = conv["worst"]["tip_m"]
-    ratios = [f"{a / b:.0f}x" if b > 0 else "n/a" for a, b in zip(w, w[1:])]
-    return "GVS tip error ratio per basis order: " + ", ".join(ratios)
+def _gvs_notes(conv) -> list:
+    """Error ratio per basis order, and a note wherever the error stops falling."""
+    w, sizes = conv["worst"]["tip_m"], conv["sizes"]
+    ratios = [f"{a / b:.3g}x" if b > 0 else "n/a" for a, b in zip(w, w[1:])]
+    lines = ["GVS tip error ratio per basis order: " + (", ".join(ratios) or "n/a")]
+    for p0, p1, a, b in zip(sizes, sizes[1:], w, w[1:]):
+        if b >= a:
+            lines.append(f"Note: the GVS tip error does not fall from order {p0} to {p1}: at that accuracy it is "
+                         "limited by the GVS integration grid (robot.discretisation.steps), not by the basis.")
+    return lines
 
 
 EXPLANATION = """\
@@ -269,9 +279,9 @@ def report(result) -> str:
                                 "N", result["rigid_link_convergence"]) + [""]
     lines += _convergence_table("GVS model: worst error over the cases against Cosserat, log-log slope in the basis "
                                 "order", "order", result["gvs_convergence"])
-    lines += [_gvs_ratios(result["gvs_convergence"]), "", "Claims (value, bound, verdict):"]
+    lines += _gvs_notes(result["gvs_convergence"]) + ["", "Claims (value, bound, verdict):"]
     for c in result["checks"]:
-        lines.append(f" {'PASS' if c['passed'] else 'FAIL'}  {c['claim']}: {c['value']:.3g} (bound {c['bound']:.3g})")
+        lines.append(f" {'PASS' if c['passed'] else 'FAIL'}  {c['claim']}: {c['value']:.3g} ({c['bound']})")
     lines += ["", EXPLANATION]
     if result["plot"]:
         lines.append(f"\nconvergence plot: {result['plot']}")
@@ -284,6 +294,7 @@ def plot_convergence(rl_conv, gvs_conv, path):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker  # noqa: F401  (NullFormatter below)
 
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
     names = {"tip_m": "tip (m)", "tau_D_N": "tau_D (N)", "tau_a_Nm": "tau_a (N m)"}
@@ -294,6 +305,8 @@ def plot_convergence(rl_conv, gvs_conv, path):
             y = np.array(conv["worst"][q])
             keep = y > 0
             ax.loglog(x[keep], y[keep], "o-", label=names[q])
+        ax.set_xticks(x, [str(int(v)) for v in x])
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(xlabel)
         ax.set_ylabel("worst error over the cases")
         ax.set_title(title)

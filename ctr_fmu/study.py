@@ -128,21 +128,24 @@ def report(study: StudyResult) -> str:
                      f"{s.tip_error:>9.2e} {s.seconds * 1e3:>7.1f}" + ("" if s.converged else f"  FAILED: {s.message}"))
     ok = study.ok()
     n = len(study.samples)
+    unique = [s for s in ok if s.unique]
     lines.append(f"converged: {study.converged}/{n} (forward failures: {sum(not s.forward_converged for s in study.samples)}, "
-                 f"non-unique within noise: {sum(not s.unique for s in ok)})")
-    if ok:
-        fe = np.array([s.force_error for s in ok])
-        te = np.array([s.tip_error for s in ok])
-        ts = np.array([s.seconds for s in ok])
-        lines.append(f"worst force error {fe.max():.3e} N, worst tip-position error {te.max():.3e} m, "
-                     f"time per estimate median {np.median(ts) * 1e3:.1f} ms (max {ts.max() * 1e3:.1f} ms)")
-        if study.noise_n > 0:
-            err = np.array([s.estimated_force - s.true_force for s in ok])
-            std = np.array([s.predicted_std for s in ok])
-            z = err / std
-            lines.append(f"noise {study.noise_n:g} N: empirical error std per axis {np.std(err, axis=0, ddof=1)} N, "
-                         f"median predicted std {np.median(std, axis=0)} N, normalised error std "
-                         f"{np.std(z, axis=0, ddof=1)} (1 = as predicted)")
+                 f"not unique within the reading noise: {len(ok) - len(unique)})")
+    for label, group in (("all converged", ok), ("unique", unique)):
+        if not group:
+            continue
+        fe = np.array([s.force_error for s in group])
+        te = np.array([s.tip_error for s in group])
+        ts = np.array([s.seconds for s in group])
+        lines.append(f"{label} ({len(group)}): worst force error {fe.max():.3e} N, worst tip-position error "
+                     f"{te.max():.3e} m, time per estimate median {np.median(ts) * 1e3:.1f} ms (max {ts.max() * 1e3:.1f} ms)")
+    if study.noise_n > 0 and unique:
+        err = np.array([s.estimated_force - s.true_force for s in unique])
+        std = np.array([s.predicted_std for s in unique])
+        lines.append(f"noise {study.noise_n:g} N, unique estimates: empirical error std per axis "
+                     f"{np.array2string(np.std(err, axis=0, ddof=1), precision=4)} N, median predicted std "
+                     f"{np.array2string(np.median(std, axis=0), precision=4)} N, std of error/predicted std "
+                     f"{np.array2string(np.std(err / std, axis=0, ddof=1), precision=3)} (1 = as predicted)")
     return "\n".join(lines)
 
 
