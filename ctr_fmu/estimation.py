@@ -48,6 +48,8 @@ OBSERVABILITY_LIMIT = 1e8
 MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
 MULTISTART_ITERATIONS = 40  # iteration budget of each extra start
 EXACT_FIT = 1e-6  # weighted misfit below which the readings are reproduced (noise-free data)
+RESTORE_TOL = 1e-3  # restoration tolerance near the optimum, relative to the forward tolerance
+NEAR_STEP = 1e-5  # relative force step below which the iterate counts as near the optimum
 CONSISTENCY_LIMIT = 6.0  # weighted misfit (in reading_std units) beyond which readings and model disagree  # condition number of the weighted sensitivity G beyond which F is unobservable
 
 
@@ -295,24 +297,25 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
     meas = _measured("lm", tau_b, sigma)
     P = _reading_rows("lm", sigma)
 
-    def restore(q_s, F, lu):
-        """Project (q_s, F) onto the equilibrium manifold: chord steps, else quasi-Newton steps."""
-        for _ in range(4):
-            ev = model.evaluate(np.concatenate([q_b, q_s]), F)
-            if not np.isfinite(ev.R).all():
+    def restore(q_s, F, lu, tight):
+        """Project (q_s, F) onto the equilibrium manifold: chord steps, else quasi-Newton steps.
+
+        Returns the projected shape, its evaluation (with the tip Jacobian) and the misfit."""
+        for _ in range(6):
+            R = model.residual(np.concatenate([q_b, q_s]), F)
+            if not np.isfinite(R).all():
+                return q_s, None, np.inf
+            if np.linalg.norm(R[4:]) / EI <= tight:
                 break
-            if np.linalg.norm(ev.R[4:]) / EI <= 1e-3 * tol:  # tighter than tol: a smooth misfit
-                m = meas(ev.R[:4])
-                return q_s, ev, float(m @ m)
-            q_s = q_s - scipy.linalg.lu_solve(lu, ev.R[4:])
-        if not np.isfinite(q_s).all():
-            return q_s, ev, np.inf
-        r = solve_shape(model, q_b, F, q_s, A_shape[0], tol=1e-3 * tol, max_iter=30)
-        if not r.converged:
-            return q_s, ev, np.inf
-        ev = model.evaluate(np.concatenate([q_b, r.x]), F)
+            q_s = q_s - scipy.linalg.lu_solve(lu, R[4:])
+        else:
+            r = solve_shape(model, q_b, F, q_s, A_shape[0], tol=tight, max_iter=30)
+            if not r.converged:
+                return q_s, None, np.inf
+            q_s = r.x
+        ev = model.evaluate(np.concatenate([q_b, q_s]), F)
         m = meas(ev.R[:4])
-        return r.x, ev, float(m @ m)
+        return q_s, ev, float(m @ m)
 
     ev = model.evaluate(np.concatenate([q_b, q_s]), F)
     m = meas(ev.R[:4])
@@ -348,7 +351,10 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
             dF = -np.linalg.solve(H + mu * np.diag(np.diag(H) + 1e-30), g)
             if np.linalg.norm(dF) > radius:  # trust region: stay in the basin of the current state
                 dF *= radius / np.linalg.norm(dF)
-            q_n, ev_n, phi_n = restore(q_s + u + V @ dF, F + dF, lu)
+            # far from the optimum the forward tolerance suffices; near it a tighter projection keeps
+            # the misfit smooth enough to compare round-off-level improvements
+            near = np.linalg.norm(dF) <= NEAR_STEP * (1.0 + np.linalg.norm(F))
+            q_n, ev_n, phi_n = restore(q_s + u + V @ dF, F + dF, lu, RESTORE_TOL * tol if near else tol)
             if np.isfinite(phi_n) and phi_n <= phi * (1.0 + 1e-12) + 1e-28:
                 accepted = True
                 break

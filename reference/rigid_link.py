@@ -53,7 +53,8 @@ the x axis and twist only.
 (R8) Jacobian ``dr/dx = hess E + T^T (dG/dv) T + blockdiag(0, d(Jr_k^T G_k)/d theta_k)``, with the
      serial-chain Hessian ``dG/dv`` of :func:`dead_load_terms` (equal to Pinocchio's
      ``computeGeneralizedGravityDerivatives``, see the tests) and, for a follower force, the term
-     ``-(f_s x beta_i) . w_j`` of the rotating force. Solved by damped Newton with load continuation.
+     ``-(f_s x beta_i) . w_j`` of the rotating force. Solved by damped Newton, with continuation in
+     the loads and the relative base rotation when Newton alone fails.
 (R9) Base loads: ``tau_aj = dPi/da_j``: ``tau_a1 = -GJ1/D1 (phi + chi_0 - a1)``,
      ``tau_a2 = -GJ2/D2 (phi - a2)``. ``tau_Dj = -dPi/dD_j``: by the envelope theorem the derivative
      of ``Pi`` over re-solved equilibria equals the partial derivative at fixed coordinates ``x``
@@ -63,6 +64,7 @@ the x axis and twist only.
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
@@ -145,10 +147,14 @@ def right_jacobian_transpose_derivative(theta: np.ndarray, g: np.ndarray) -> np.
     tg = np.cross(theta, g)
     ttg = np.cross(theta, tg)
     dot = np.einsum("ki,ki->k", theta, g)
-    outer = lambda u, v: u[:, :, None] * v[:, None, :]  # noqa: E731
-    return (alpha[:, None, None] * outer(tg, theta) - a[:, None, None] * _skew(g)
-            + beta[:, None, None] * outer(ttg, theta)
-            + b[:, None, None] * (dot[:, None, None] * np.eye(3) + outer(theta, g) - 2.0 * outer(g, theta)))
+    return (alpha[:, None, None] * _outer(tg, theta) - a[:, None, None] * _skew(g)
+            + beta[:, None, None] * _outer(ttg, theta)
+            + b[:, None, None] * (dot[:, None, None] * np.eye(3) + _outer(theta, g) - 2.0 * _outer(g, theta)))
+
+
+def _outer(u, v):
+    """Row-wise outer products ``u_k v_k^T``, shape (N, 3, 3)."""
+    return u[:, :, None] * v[:, None, :]
 
 
 def _rx_transpose(c: np.ndarray) -> np.ndarray:
@@ -512,6 +518,13 @@ class Chain:
         """``[tau_a1, tau_a2] = dPi/da``: minus the guide torsional moments."""
         return -self._guide_torsion(x)
 
+    def with_rotations(self, a) -> "Chain":
+        """The chain with base rotations ``a = (a1, a2)``: they enter only the guide terms of (R4), so
+        the copy shares the geometry and the Pinocchio models."""
+        other = copy.copy(self)
+        other.q_b = np.concatenate([self.q_b[:2], a])
+        return other
+
     def moved(self, j: int, dD: float) -> "Chain":
         """The chain with ``D_j`` increased by ``dD`` and the same link split."""
         q_b = self.q_b.copy()
@@ -595,19 +608,28 @@ def _newton(chain: Chain, loads: _Loads, x0, max_iter: int):
     return x, bool(norm <= TOL), norm, max_iter
 
 
+def _homotopy(chain: Chain, loads: _Loads, lam: float):
+    """The problem at continuation parameter ``lam``: loads scaled by ``lam`` and the base rotations
+    moved from their mean (``lam = 0``: no relative rotation) to their values (``lam = 1``)."""
+    a = chain.q_b[2:]
+    return chain.with_rotations(a.mean() + lam * (a - a.mean())), loads.scaled(lam)
+
+
 def _solve(chain: Chain, loads: _Loads, guess=None):
     """Newton at full load from ``guess`` (default: the unloaded guess); if that fails, continuation
-    in the load factor from the unloaded equilibrium with a secant predictor and step halving."""
+    in :func:`_homotopy` from its torsion-free, unloaded start with a secant predictor and step
+    halving. Returns ``(x, converged, residual_norm, iterations)``."""
     x0 = chain.initial_guess() if guess is None else guess
     x, ok, norm, iterations = _newton(chain, loads, x0, _MAX_DIRECT)
     if ok:
         return x, True, norm, iterations
-    x, ok, norm, n = _newton(chain, loads.scaled(0.0), chain.initial_guess(), _MAX_NEWTON)
+    start = _homotopy(chain, loads, 0.0)
+    x, ok, norm, n = _newton(*start, start[0].initial_guess(), _MAX_NEWTON)
     iterations += n
     lam, step, slope = 0.0, 0.5, np.zeros_like(x)
     while ok and lam < 1.0 and step >= _MIN_LOAD_STEP:
         trial = min(1.0, lam + step)
-        x_new, ok_new, norm, n = _newton(chain, loads.scaled(trial), x + slope * (trial - lam), _MAX_NEWTON)
+        x_new, ok_new, norm, n = _newton(*_homotopy(chain, loads, trial), x + slope * (trial - lam), _MAX_NEWTON)
         iterations += n
         if ok_new:
             slope, x, lam, step = (x_new - x) / (trial - lam), x_new, trial, 2.0 * (trial - lam)
