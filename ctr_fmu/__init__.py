@@ -5,7 +5,8 @@ from .equilibrium import Equilibrium
 from .errors import InvalidInputError
 from .estimation import EstimatorTracker, Estimate, estimate
 from .forward import forward
+from .inverse import inverse_kinematics
 from .robot import Discretisation, Precurvature, Robot, Tube
 
-__all__ = ["load_robot", "forward", "Equilibrium", "estimate", "Estimate", "EstimatorTracker", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
+__all__ = ["load_robot", "forward", "Equilibrium", "estimate", "Estimate", "EstimatorTracker", "inverse_kinematics", "InvalidInputError", "Discretisation", "Precurvature", "Robot", "Tube"]
 __version__ = "0.1.0"
