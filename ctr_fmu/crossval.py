@@ -305,16 +305,14 @@ def plot_convergence(rl_conv, gvs_conv, path):
             y = np.array(conv["worst"][q])
             keep = y > 0
             ax.loglog(x[keep], y[keep], "o-", label=names[q])
+        if conv is rl_conv:
+            ax.loglog(x, conv["worst"]["tip_m"][0] * (x[0] / x) ** 2, "k--", lw=1, label="O(N^-2)")
         ax.set_xticks(x, [str(int(v)) for v in x])
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel(xlabel)
         ax.set_ylabel("worst error over the cases")
         ax.set_title(title)
         ax.grid(True, which="both", alpha=0.3)
-    x = np.array(rl_conv["sizes"], dtype=float)
-    y0 = rl_conv["worst"]["tip_m"][0]
-    axes[0].loglog(x, y0 * (x[0] / x) ** 2, "k--", lw=1, label="O(N^-2)")
-    for ax in axes:
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -39,11 +39,11 @@ def test_tip_position_jacobian_against_finite_differences(robot):
     F = np.array([0.3, 0.2, -0.2])
     eq = ctr_fmu.forward(robot, q_b, F)
     J = tip_position_jacobian(eq)
-    h = 1e-6
+    h = 1e-5
     fd = np.zeros((3, 4))
     for j in range(4):
         e = np.zeros(4)
         e[j] = h
-        fd[:, j] = (ctr_fmu.forward(robot, q_b + e, F, guess=eq).tip_position
-                    - ctr_fmu.forward(robot, q_b - e, F, guess=eq).tip_position) / (2 * h)
+        fd[:, j] = (ctr_fmu.forward(robot, q_b + e, F, guess=eq, tol=1e-14).tip_position
+                    - ctr_fmu.forward(robot, q_b - e, F, guess=eq, tol=1e-14).tip_position) / (2 * h)
     assert np.allclose(J, fd, atol=1e-7)
