@@ -58,7 +58,8 @@ class Case:
 _TABLE2_Q_B = (0.040, 0.080, 0.0, 0.0)
 _TABLE2_FORCES = ((0.0, 0.0, 0.0), (1.5, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, -0.5), (-1.0, 0.5, 0.0),
                   (0.5, 0.5, 0.5))
-CASES = tuple(Case(f"T2 F={list(f)} {fr}", _TABLE2_Q_B, f, fr) for f in _TABLE2_FORCES for fr in ("local", "spatial")) + (
+CASES = tuple(Case(f"T2 F={list(f)} {fr}", _TABLE2_Q_B, f, fr)
+              for f in _TABLE2_FORCES for fr in ("local", "spatial")) + (
     Case("rotated a=(0.6,-0.9)", (0.03, 0.09, 0.6, -0.9), (0.5, -0.5, 0.5), "local"),
     Case("rotated a=(-0.4,0.7)", (0.04, 0.08, -0.4, 0.7), (0.0, -0.5, 0.3), "spatial"),
     Case("gravity -y", (0.05, 0.07, 0.0, 0.3), (0.2, 0.3, 0.0), "spatial", (0.0, -9.81, 0.0)),
@@ -227,7 +228,8 @@ def _case_table(result) -> list:
 
 
 def _convergence_table(title, label, conv) -> list:
-    lines = [title, f"{label:>6} | {'tip m':>9} {'order':>6} | {'tau_D N':>9} {'order':>6} | {'tau_a Nm':>9} {'order':>6}"]
+    columns = " | ".join(f"{name:>9} {'order':>6}" for name in ("tip m", "tau_D N", "tau_a Nm"))
+    lines = [title, f"{label:>6} | {columns}"]
     for k, size in enumerate(conv["sizes"]):
         cells = []
         for q in QUANTITIES:

@@ -62,19 +62,6 @@ def ad(xi):
 
 
 @njit
-def ad_apply(a, b):
-    """``ad_a b`` without forming the matrix (the Lie bracket [a, b])."""
-    out = np.zeros(6) + 0.0 * (a[0] * b[0])  # dtype of the product (real or complex)
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-    out[3] = a[1] * b[5] - a[2] * b[4] + a[4] * b[2] - a[5] * b[1]
-    out[4] = a[2] * b[3] - a[0] * b[5] + a[5] * b[0] - a[3] * b[2]
-    out[5] = a[0] * b[4] - a[1] * b[3] + a[3] * b[1] - a[4] * b[0]
-    return out
-
-
-@njit
 def Ad(g):
     """Adjoint of SE(3): ``Ad_g = [[R, 0], [skew(r) R, R]]``."""
     R = g[:3, :3]

@@ -32,16 +32,6 @@ def mode_value(q, ip, b, mode, m, vec):
 
 
 @njit
-def torsion_integral(q, ip, fp, b, X0, X1, work):
-    """``int_X0^X1 phi_b . q_b dX`` of a torsion-type block (psi or theta increments)."""
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = block_basis(ip, fp, b, X1, val, der, der2, anti)
-    hi = mode_value(q, ip, b, 0, m, anti)
-    block_basis(ip, fp, b, X0, val, der, der2, anti)
-    return hi - mode_value(q, ip, b, 0, m, anti)
-
-
-@njit
 def theta_base(q, ip, fp, dth, work):
     """Relative twist of tube 2 in S3 minus its qt3 antiderivative at X2.
 

@@ -396,7 +396,7 @@ class Chain:
         """``dE/dx``: inner moment ``m2_k``, outer moment ``Rx(cbar) m1_k`` on ``theta_k``; the ``chi``
         rows from ``dE/dcbar = h1 m1 . P Rx^T w`` and ``dE/ddchi = m1_x`` (R3, R4)."""
         _, theta, _ = self.split(x)
-        N, n, h = self.N, self.N1, self.h[0]
+        n, h = self.N1, self.h[0]
         Rt, w, _, m1 = self._outer_strain(x)
         g_theta = self._C(1) * (theta / self.h[:, None] - self.ubar[1])
         g_theta[:n] += np.einsum("kji,kj->ki", Rt, m1)
@@ -695,8 +695,8 @@ def _check_vector(name, value) -> np.ndarray:
 
 def link_split(robot: Robot, q_b, links: int) -> tuple[int, int]:
     """``(N1, N2)``: the overlap gets ``round(N lA / l)`` links, each section at least one (R1)."""
-    lA, l = robot.outer.length - q_b[0], robot.inner.length - q_b[1]
-    n1 = int(min(max(round(links * lA / l), 1), links - 1))
+    overlap, exposed = robot.outer.length - q_b[0], robot.inner.length - q_b[1]
+    n1 = int(min(max(round(links * overlap / exposed), 1), links - 1))
     return n1, links - n1
 
 

@@ -152,7 +152,7 @@ at = lambda t0, bad, good: (lambda t: bad if abs(t - t0) < 1e-9 else good)
 print(json.dumps({
     "nan": run("continue", "spatial", {"tip_force_x_N": at(0.05, math.nan, 0.05)}),
     "out_of_range": run("stop", "spatial", {"D1_m": lambda t: 0.25 if t > 0.045 else 0.04}),
-    "diverging": run("continue", "local", {"tip_force_z_N": at(0.05, 20.0, 0.05)}),
+    "diverging": run("continue", "local", {"tip_force_z_N": at(0.05, 50.0, 0.05)}),
 }))
 """
 

@@ -48,7 +48,8 @@ def test_rotation_vector_maps_match_pinocchio():
 
 def test_right_jacobian_derivative_matches_differences():
     rng = np.random.default_rng(1)
-    theta = rng.normal(size=(5, 3)) * np.array([[1.5], [0.45], [0.55], [1e-3], [0.0]])  # both sides of the series switch
+    # angles on both sides of the switch between closed forms and series (0.5 rad)
+    theta = rng.normal(size=(5, 3)) * np.array([[1.5], [0.45], [0.55], [1e-3], [0.0]])
     g = rng.normal(size=(5, 3))
     D = rl.right_jacobian_transpose_derivative(theta, g)
     for k in range(5):
