@@ -161,6 +161,14 @@ class _Serial:
         return fut
 
 
+def cmd_tune(args):
+    from .force_control import design_force_loop
+
+    d = design_force_loop(args.stiffness_n_per_mm * 1e3, args.ts_ms * 1e-3, args.kp_gain, args.ki_gain)
+    print(d.summary())
+    return 0 if d.stable else 1
+
+
 def cmd_bench(args):
     from .bench import main as bench_main
 
@@ -215,6 +223,14 @@ def build_parser():
     p.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
     p.add_argument("--plot", default="estimate_study.png", metavar="FILE.png")
     p.set_defaults(func=cmd_estimate_study)
+
+    p = sub.add_parser("tune", help="design the normal-force PI loop (python-control) and print its margins")
+    p.add_argument("--stiffness-n-per-mm", type=float, default=0.03,
+                   help="effective contact stiffness seen by the normal command (robot and tissue in series)")
+    p.add_argument("--ts-ms", type=float, default=10.0, help="communication step")
+    p.add_argument("--kp-gain", type=float, default=0.1, help="k_eff Kp (dimensionless loop gain)")
+    p.add_argument("--ki-gain", type=float, default=0.3, help="k_eff Ki Ts (dimensionless loop gain)")
+    p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")
     p.add_argument("--repeats", type=int, default=50)

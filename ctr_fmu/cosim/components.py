@@ -34,7 +34,7 @@ from ..environment import SoftSphere
 from ..errors import InvalidInputError, check_finite
 from ..estimation import METHODS, EstimatorTracker
 from ..forward import forward
-from .variables import FRAMES, VariableTable, environment_table, estimator_table, robot_table
+from .variables import FRAMES, TYPES, VariableTable, environment_table, estimator_table, robot_table
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)  # fmi2Status
 STATUS_LABELS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL")
@@ -288,6 +288,7 @@ class Component:
     def __init__(self, unit: Unit, instanceName: str = "instance"):
         self.unit = unit
         self.variables = unit.table
+        self._vrs_of_type = {t: frozenset(unit.table.vrs(type=t)) for t in TYPES}
         self.instanceName = instanceName
         self.state = "loaded"
         self._callbacks = None
@@ -381,13 +382,13 @@ class Component:
     # -- internals ------------------------------------------------------------------------------
     def _get(self, function, vr, type_, convert):
         self._check(function, _READABLE)
-        out = []
-        for v in vr:
-            if not 0 <= v < len(self.variables) or self.variables[v].type != type_:
-                self.unit.log(ERROR, f"{function}: value reference {v} is not a {type_} variable")
-                self._finish(function, ERROR)
-            out.append(convert(self.unit.get(v)))
-        return out
+        vr = list(vr)
+        if not self._vrs_of_type[type_].issuperset(vr):
+            bad = next(v for v in vr if v not in self._vrs_of_type[type_])
+            self.unit.log(ERROR, f"{function}: value reference {bad} is not a {type_} variable")
+            self._finish(function, ERROR)
+        values = self.unit.values
+        return [convert(values[v]) for v in vr]
 
     def _set(self, function, vr, value, type_):
         self._check(function, _SETTABLE)

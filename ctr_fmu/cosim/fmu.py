@@ -75,9 +75,18 @@ class UnitSlave(Fmi2Slave):
                                         getter=partial(self.unit.get, vr), setter=partial(self._set, vr))
             self.register_variable(scalar)
             assert scalar.value_reference == vr, "value references must follow the variable table"
+        self._reals = frozenset(self.unit.table.vrs(type="Real"))
 
     def make_unit(self):
         raise NotImplementedError
+
+    def get_real(self, vrs):
+        """pythonfmu's get_real (the hot path: every output at every step) without a getter call
+        per variable; any other value reference goes to pythonfmu's, which names it."""
+        if not self._reals.issuperset(vrs):
+            return super().get_real(vrs)
+        values = self.unit.values
+        return [float(values[vr]) for vr in vrs]
 
     def _set(self, vr: int, value) -> None:
         self.unit.set(vr, value)
