@@ -1,0 +1,85 @@
+"""The forward problem with a model-based tip force (seed IV-B): the tip force is the environment's
+reaction at the tip position, ``F = f_env(r_tip(q))`` (spatial frame), so it depends on the shape.
+
+Unknowns ``y = (q_s, F)``, equations ``R_s(q_s, F) = 0`` and ``F - f_env(r_tip(q_s)) = 0``: a square
+system solved by Newton's method with the exact Jacobian
+
+    [[A_s, B_s], [-(df/dr) R_tip J_tip,lin,s, I]],
+
+and, if that fails, by continuation in a factor scaling the environment's force field.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import newton
+from .equilibrium import Equilibrium
+from .forward import TOL, _gravity_key, forward, make_equilibrium, static_model, stiffness_scale
+from .robot import Robot, validate_q_b
+
+
+def sphere_force_jacobian(sphere, tip) -> np.ndarray:
+    """``d F / d r`` (3 x 3, N/m) of the radial field of eq. (20) at ``tip``."""
+    r = np.asarray(tip, dtype=float) - np.asarray(sphere.centre)
+    D = float(np.linalg.norm(r))
+    if D >= sphere.radius or D == 0.0:
+        return np.zeros((3, 3))
+    n = r / D
+    s = sphere.radius - D
+    P = sphere.field(s)
+    dP = sum(i * a * s ** (i - 1) for i, a in enumerate(sphere.coefficients, start=1))
+    return -dP * np.outer(n, n) + P / D * (np.eye(3) - np.outer(n, n))
+
+
+def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = "energy", gravity=None,
+                       tol: float = TOL, max_iter: int = 50) -> Equilibrium:
+    """Equilibrium of the robot at ``q_b`` pressing on ``sphere`` (a :class:`~ctr_fmu.environment.SoftSphere`).
+
+    The returned equilibrium's ``tip_force`` is the contact force in the spatial frame.
+    """
+    q_b = validate_q_b(robot, q_b)
+    model = static_model(robot, "spatial", variant, _gravity_key(gravity))
+    EI = stiffness_scale(robot)
+    n = model.nq - 4
+    if isinstance(guess, Equilibrium) and guess.robot == robot:
+        start = guess if guess.frame == "spatial" else forward(robot, q_b, np.zeros(3), frame="spatial",
+                                                               guess=guess, variant=variant, gravity=gravity)
+        y0 = np.concatenate([start.q_s, start.tip_force if guess.frame == "spatial" else np.zeros(3)])
+    else:
+        start = forward(robot, q_b, np.zeros(3), frame="spatial", variant=variant, gravity=gravity)
+        y0 = np.concatenate([start.q_s, np.zeros(3)])
+
+    def solve(lam, y_init):
+        def fun(y):
+            q = np.concatenate([q_b, y[:n]])
+            ev = model.evaluate(q, y[n:])
+            return np.concatenate([ev.R[4:] / EI, y[n:] - lam * sphere.force(ev.g_tip[:3, 3])])
+
+        def jac(y):
+            q = np.concatenate([q_b, y[:n]])
+            ev = model.evaluate(q, y[n:])
+            A = model.jacobian(q, y[n:], model.shape_cols)[4:]
+            B = model.force_jacobian(ev)[4:]
+            Jr = ev.g_tip[:3, :3] @ ev.J_tip[3:, 4:]
+            dF = lam * sphere_force_jacobian(sphere, ev.g_tip[:3, 3])
+            return np.block([[A / EI, B / EI], [-dF @ Jr, np.eye(3)]])
+
+        return newton.solve(fun, jac, y_init, scale=1.0, tol=tol, max_iter=max_iter)
+
+    r = solve(1.0, y0)
+    total = r.iterations
+    if not r.converged:  # continuation in the stiffness of the environment
+        lam, y, step = 0.0, y0, 0.25
+        while lam < 1.0 and step >= 1.0 / 1024:
+            t = min(1.0, lam + step)
+            r = solve(t, y)
+            total += r.iterations
+            if r.converged:
+                lam, y, step = t, r.x, min(2 * step, 1.0)
+            else:
+                step *= 0.25
+    q_s, F = r.x[:n], r.x[n:]
+    ev = model.evaluate(np.concatenate([q_b, q_s]), F)
+    msg = r.message if r.converged else f"contact equilibrium not found: {r.message}"
+    return make_equilibrium(model, q_b, q_s, F, ev, r.converged, r.norm, total, msg)
