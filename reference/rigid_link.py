@@ -75,7 +75,7 @@ from ctr_fmu.errors import InvalidInputError
 from ctr_fmu.robot import Robot, validate_q_b
 
 FRAMES = ("local", "spatial")
-MIN_LINKS, MAX_LINKS = 4, 2000
+MIN_LINKS, MAX_LINKS = 4, 1000  # dense Newton: memory grows as N^2
 BLOCK_JOINTS = 8  # spherical joints per Pinocchio sub-model (see PinocchioChain)
 TOL = 1e-10  # |r| l / (EI1 + EI2): an integrated curvature error (rad)
 _GAUSS_X, _GAUSS_W = np.polynomial.legendre.leggauss(8)  # exact for precurvature up to degree 7
@@ -318,6 +318,7 @@ class Chain:
 
     @cached_property
     def pinocchio(self) -> PinocchioChain:
+        """The Pinocchio joint chain: joints at ``s_k``, the tip frame at ``l``."""
         return PinocchioChain(np.diff(np.concatenate([[0.0], self.s])), self.l - self.s[-1])
 
     @cached_property
