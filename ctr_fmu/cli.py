@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .crossval import add_parser as add_crossval_parser
 from .description import load_robot
 from .errors import InvalidInputError
 from .forward import forward
@@ -235,6 +236,8 @@ def build_parser():
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")
     p.add_argument("--repeats", type=int, default=50)
     p.set_defaults(func=cmd_bench)
+
+    add_crossval_parser(sub)
     return parser
 
 

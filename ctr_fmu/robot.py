@@ -225,13 +225,16 @@ def validate_robot(robot: Robot) -> None:
 
 
 Q_B_NAMES = ("D1", "D2", "a1", "a2")
+MIN_GUIDE_SECTION = 1e-6  # m
 
 
 def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
     """Check base kinematics ``[D1, D2, a1, a2]`` (m, rad) against the feasible set (note 2.2).
 
-    ``0 <= D1 < L1`` (tube 1 not retracted past its length), ``D2 >= D1`` (tube 2's base behind
-    tube 1's), ``L2 - D2 > L1 - D1`` (tube 2 protrudes), rotations finite.
+    ``0 < D1 < L1`` (tube 1 not retracted past its length), ``D2 > D1`` (tube 2's base behind
+    tube 1's), ``L2 - D2 > L1 - D1`` (tube 2 protrudes), rotations finite. The guide sections S1
+    and S2 must be at least ``MIN_GUIDE_SECTION`` long: at zero length their torsion coordinates
+    drop out of the equations and the insertion forces would be undetermined.
     """
     q = np.asarray(q_b, dtype=float)
     if q.shape != (4,):
@@ -241,10 +244,14 @@ def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
             raise InvalidInputError(f"{name}[{k}] ({Q_B_NAMES[k]})", q[k], "finite (not NaN or infinite)")
     L1, L2 = robot.outer.length, robot.inner.length
     D1, D2 = q[0], q[1]
-    if not (0.0 <= D1 < L1):
-        raise InvalidInputError(f"{name}[0] (D1)", D1, f"in [0, {L1:g}) m: tube 1 cannot be retracted past its length")
-    if D2 < D1:
-        raise InvalidInputError(f"{name}[1] (D2)", D2, f">= D1 = {D1:g} m: tube 2's base lies behind tube 1's")
+    if not (MIN_GUIDE_SECTION <= D1 < L1):
+        raise InvalidInputError(f"{name}[0] (D1)", D1,
+                                f"in [{MIN_GUIDE_SECTION:g}, {L1:g}) m: tube 1 cannot be retracted past its length, and "
+                                "a guide section S2 of zero length would leave its torsion undetermined")
+    if D2 < D1 + MIN_GUIDE_SECTION:
+        raise InvalidInputError(f"{name}[1] (D2)", D2,
+                                f">= D1 + {MIN_GUIDE_SECTION:g} = {D1 + MIN_GUIDE_SECTION:g} m: tube 2's base lies "
+                                "behind tube 1's, and a guide section S1 of zero length would leave its torsion undetermined")
     if not (L2 - D2 > L1 - D1):
         raise InvalidInputError(f"{name}[1] (D2)", D2,
                                 f"< {L2 - L1 + D1:g} m (= L2 - L1 + D1): the inner tube must protrude from the outer one")

@@ -162,7 +162,7 @@ def planar_insertion_forces(D1, D2):
     return np.array([-dE1, -dE2])
 
 
-@pytest.mark.parametrize("q", [[0.04, 0.08, 0.0, 0.0], [0.02, 0.11, 0.0, 0.0], [0.0, 0.05, 0.0, 0.0]])
+@pytest.mark.parametrize("q", [[0.04, 0.08, 0.0, 0.0], [0.02, 0.11, 0.0, 0.0], [0.001, 0.05, 0.0, 0.0]])
 def test_insertion_forces_unloaded_closed_form(q):
     res = forward(ROBOT, q, [0.0, 0.0, 0.0])
     assert res.converged
