@@ -43,6 +43,7 @@ DEFAULT_READING_STD = np.array([0.01, 0.01, 0.01 * LEVER_ARM, 0.01 * LEVER_ARM])
 SIGN = np.array([-1.0, -1.0, 1.0, 1.0])  # tau_b = SIGN * R[:4]  (note 5.5)
 INITIAL_FORCE_STEP = 0.5  # N: trust radius of the force update, doubled after each success
 MAX_FORCE_STEP = 2.0  # N
+TRACK_ITERATIONS = 8  # iterations of the unsafeguarded warm tracking step
 STEP_TOL = 1e-10  # relative size of the last force step at convergence
 OBSERVABILITY_LIMIT = 1e8
 MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
@@ -220,7 +221,10 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
         (q_s, F, A, converged, norm, it, msg), alternatives = _multistart(model, q_b, q_s, tau_b, sigma, tol,
                                                                           max_iter, max_time)
     else:
-        q_s, F, A, converged, norm, it, msg = _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+        r = _track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol) if A is not None else None
+        if r is None:  # no Jacobian to track with, or the fast path did not settle: safeguarded solve
+            r = _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+        q_s, F, A, converged, norm, it, msg = r
     if converged and norm > CONSISTENCY_LIMIT:
         converged = False
         msg = (f"readings inconsistent with the model: weighted misfit {norm:.3g} > {CONSISTENCY_LIMIT:g} "
@@ -283,6 +287,39 @@ def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
     others = [r[1] for r in good if r is not best and r[4] <= CONSISTENCY_LIMIT
               and np.linalg.norm(r[1] - best[1]) > 1e-3 * (1.0 + np.linalg.norm(best[1]))]
     return (*best[:3], True, best[4], total, best[6]), others
+
+
+def _track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITERATIONS):
+    """Warm tracking step: undamped constrained Gauss-Newton with Broyden updates and no
+    projection, for a state close to the last solution. Returns None unless it converges
+    monotonically within ``max_iter`` iterations (the caller then runs the safeguarded solver)."""
+    EI = stiffness_scale(model.robot)
+    meas = _measured("lm", tau_b, sigma)
+    P = _reading_rows("lm", sigma)
+    ev = model.evaluate(np.concatenate([q_b, q_s]), F)
+    B = model.force_jacobian(ev)
+    shape = np.linalg.norm(ev.R[4:]) / EI
+    for it in range(1, max_iter + 1):
+        m = meas(ev.R[:4])
+        try:
+            rhs = np.linalg.solve(A[4:], np.column_stack([ev.R[4:], B[4:]]))
+        except np.linalg.LinAlgError:
+            return None
+        u, V = -rhs[:, 0], -rhs[:, 1:]
+        G = P @ (B[:4] + A[:4] @ V)
+        dF = np.linalg.lstsq(G, -(m + P @ (A[:4] @ u)), rcond=None)[0]
+        dq = u + V @ dF
+        if shape <= tol and np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
+            return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged"
+        ev_n = model.evaluate(np.concatenate([q_b, q_s + dq]), F + dF)
+        shape_n = np.linalg.norm(ev_n.R[4:]) / EI
+        if not np.isfinite(ev_n.R).all() or (shape_n > max(shape, tol) and it > 1):
+            return None
+        B_n = model.force_jacobian(ev_n)
+        dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
+        A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
+        q_s, F, ev, B, shape = q_s + dq, F + dF, ev_n, B_n, shape_n
+    return None
 
 
 def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
