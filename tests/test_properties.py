@@ -14,7 +14,7 @@ import ctr_fmu
 from ctr_fmu.forward import stiffness_scale
 from ctr_fmu.residual import StaticModel
 
-SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @st.composite
