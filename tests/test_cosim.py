@@ -3,11 +3,12 @@ master, numerically identical to the in-process components, and failing cleanly.
 
 import argparse
 import dataclasses
+import importlib
 import json
-import math
 import subprocess
 import sys
 import time
+from functools import partial
 
 import numpy as np
 import pytest
@@ -18,6 +19,7 @@ from fmpy.validation import validate_fmu
 import ctr_fmu
 from ctr_fmu.cosim import Component, EstimatorUnit
 from ctr_fmu.cosim.cli import add_parsers, load_scenario, scenario_master
+from ctr_fmu.cosim.master import getter, setter
 from ctr_fmu.cosim.variables import estimator_table, robot_table
 
 from conftest import MODELS
@@ -132,10 +134,10 @@ from ctr_fmu.cosim import Master
 fmu_dir = Path(sys.argv[1])
 Q_B = {"D1_m": 0.04, "D2_m": 0.075, "a1_rad": 0.1, "a2_rad": -0.1}
 
-def run(on_fault, frame, robot_signals):
+def run(on_fault, frame, robot_signals, method="lm"):
     m = Master(0.01, on_fault=on_fault)
     m.add_fmu("robot", fmu_dir / "CtrRobot.fmu", {"frame": frame})
-    m.add_fmu("estimator", fmu_dir / "CtrEstimator.fmu", {"frame": frame})
+    m.add_fmu("estimator", fmu_dir / "CtrEstimator.fmu", {"frame": frame, "method": method})
     for name, value in Q_B.items():
         m.set_input("robot", name, robot_signals.get(name, lambda t, v=value: v))
         m.set_input("estimator", name, lambda t, v=value: v)
@@ -143,9 +145,10 @@ def run(on_fault, frame, robot_signals):
         m.set_input("robot", f"tip_force_{c}_N", robot_signals.get(f"tip_force_{c}_N", lambda t: 0.05))
     m.connect("robot", "estimator")
     r = m.run(0.0, 0.1)
-    return {"completed": r.completed, "last_time": float(r.time[-1]),
+    return {"completed": r.completed, "last_time": float(r.time[-1]) if len(r.time) else None,
             "faults": [[f.time, f.unit, f.call, f.status, f.reason, f.action] for f in r.faults],
-            "robot_status": r["robot.status"].tolist(), "estimator_status": r["estimator.status"].tolist(),
+            "robot_status": r["robot.status"].tolist() if len(r.time) else None,
+            "estimator_status": r["estimator.status"].tolist() if len(r.time) else None,
             "warnings": [text for _, unit, status, text in r.messages if status == 1]}
 
 at = lambda t0, bad, good: (lambda t: bad if abs(t - t0) < 1e-9 else good)
@@ -153,13 +156,14 @@ print(json.dumps({
     "nan": run("continue", "spatial", {"tip_force_x_N": at(0.05, math.nan, 0.05)}),
     "out_of_range": run("stop", "spatial", {"D1_m": lambda t: 0.25 if t > 0.045 else 0.04}),
     "diverging": run("continue", "local", {"tip_force_z_N": at(0.05, 50.0, 0.05)}),
+    "bad_parameter": run("continue", "spatial", {}, method="newton"),
 }))
 """
 
 
 def test_faults_are_reported_with_time_and_cause_and_the_process_exits_cleanly(fmu_dir):
     """NaN, out-of-range and diverging (a follower load past a limit point) inputs to the robot
-    FMU, run in a child process so that a crash would fail the test."""
+    FMU and a bad estimator parameter, run in a child process so that a crash would fail the test."""
     done = subprocess.run([sys.executable, "-c", _FAULT_SCRIPT, str(fmu_dir)], capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr
@@ -179,13 +183,19 @@ def test_faults_are_reported_with_time_and_cause_and_the_process_exits_cleanly(f
     assert not stop["completed"] and stop["last_time"] == pytest.approx(0.05)
     t, unit, call, status, reason, action = stop["faults"][0]
     assert (t, unit, status, action) == (pytest.approx(0.05), "robot", 2, "stopped")
-    assert "invalid q_b[0] (D1) = 0.25: must be in [0, 0.2) m" in reason
+    assert "input rejected: invalid q_b[0] (D1) = 0.25: must be in [" in reason and "0.2) m" in reason
 
     diverging = runs["diverging"]
     assert diverging["completed"] and len(diverging["faults"]) == 1
     t, unit, call, status, reason, action = diverging["faults"][0]
     assert (t, unit, status) == (pytest.approx(0.05), "robot", 2)
     assert "forward solve did not converge: load ramping stalled" in reason
+
+    bad = runs["bad_parameter"]  # pythonfmu cannot return fmi2Error: the master reads the error log line
+    assert not bad["completed"] and bad["last_time"] is None
+    t, unit, call, status, reason, action = bad["faults"][0]
+    assert (t, unit, call, status, action) == (0.0, "estimator", "fmi2ExitInitializationMode", 3, "stopped")
+    assert "configuration failed: invalid method = 'newton': must be one of ('lm', 'summed')" in reason
 
 
 def test_cosim_command_writes_the_signals_and_the_force_plot(tmp_path, capsys):
@@ -198,45 +208,62 @@ def test_cosim_command_writes_the_signals_and_the_force_plot(tmp_path, capsys):
 
 
 def per_step_costs(fmu_path, unzip_dir, steps: int = 200) -> dict:
-    """Median wall time (s) of one warm estimator step: the library call the unit makes (tracker
-    step + backbone samples), the in-process component and the FMU through fmpy (setReal of the 8
-    inputs, doStep, getReal of every Real output, getBoolean). Interleaved, same inputs."""
+    """Median wall time (s) of one warm estimator step, interleaved step by step on the same inputs:
+    ``component``, ``fmu`` (fmpy's FMU2Slave list API) and ``fmu_master_io`` (the master's reads,
+    through preallocated arrays): setReal of the 8 inputs, doStep, getReal of every Real output,
+    getBoolean of ``converged``; next to ``direct`` and ``direct_fmu_code``, the library calls the
+    unit makes (tracker step and backbone samples) with the same copy of the model code (the
+    installed ctr_fmu, the FMU's shipped package), so that each difference is the FMI layer alone."""
     robot = ctr_fmu.load_robot(ROBOT_FILE)
     md = read_model_description(str(fmu_path))
+    model = md.coSimulation.modelIdentifier
     samples = int({v.name: v for v in md.modelVariables}["shape_samples"].start)
     rows, eq = [], None
     for k in range(steps + 1):
         q = [0.04, 0.078 - 1e-5 * k, 0.002 * k, -0.001 * k]
         eq = ctr_fmu.forward(robot, q, [0.1 + 1e-3 * k, -0.2, 0.05], guess=eq)
         rows.append(q + eq.tau_b.tolist())
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmu_path), unzipdir=unzip_dir),
-                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="estimator")
+    unzipped = extract(str(fmu_path), unzipdir=unzip_dir)
+    fmus = [FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=model, instanceName=f"estimator{i}")
+            for i in range(2)]
     component = Component(EstimatorUnit(ROBOT_FILE, shape_samples=samples), "estimator")
     table = component.variables
     in_vr, out_vr, conv_vr = list(table.vrs("input")), list(table.vrs("output", "Real")), [table.vr("converged")]
-    for slave in (fmu, component):
+    for slave in fmus + [component]:
         slave.instantiate()
         slave.setupExperiment(startTime=0.0)
         slave.enterInitializationMode()
         slave.setReal(in_vr, rows[0])
         slave.exitInitializationMode()
-    tracker = ctr_fmu.EstimatorTracker(robot)
-    tracker.step(rows[0][:4], rows[0][4:])
-    times = {"direct": [], "component": [], "fmu": []}
+    # the FMU's copy of the model, as its script imported it into this process
+    shipped = importlib.import_module(getattr(sys.modules[model], model).__mro__[1].__module__.split(".")[0])
+    trackers = {"direct": ctr_fmu.EstimatorTracker(robot),
+                "direct_fmu_code": shipped.EstimatorTracker(shipped.load_robot(ROBOT_FILE))}
+    for tracker in trackers.values():
+        tracker.step(rows[0][:4], rows[0][4:])
+    def io(slave, master_io):
+        """(set inputs, get Real outputs, get converged): fmpy's list API or the master's."""
+        if not master_io:
+            return (partial(slave.setReal, in_vr), partial(slave.getReal, out_vr), partial(slave.getBoolean, conv_vr))
+        return setter(slave, "Real", in_vr), getter(slave, "Real", out_vr), getter(slave, "Boolean", conv_vr)
+
+    paths = (("direct", None, trackers["direct"]), ("component", component, io(component, False)),
+             ("direct_fmu_code", None, trackers["direct_fmu_code"]), ("fmu", fmus[0], io(fmus[0], False)),
+             ("fmu_master_io", fmus[1], io(fmus[1], True)))
+    times = {name: [] for name, _, _ in paths}
     for k, row in enumerate(rows[1:]):
-        t0 = time.perf_counter()
-        est = tracker.step(row[:4], row[4:])
-        est.equilibrium.backbone(samples)
-        t1 = time.perf_counter()
-        for name, slave in (("component", component), ("fmu", fmu)):
-            t2 = time.perf_counter()
-            slave.setReal(in_vr, row)
-            slave.doStep(k * 0.01, 0.01)
-            slave.getReal(out_vr)
-            slave.getBoolean(conv_vr)
-            times[name].append(time.perf_counter() - t2)
-        times["direct"].append(t1 - t0)
-    for slave in (fmu, component):
+        for name, slave, how in paths:
+            t0 = time.perf_counter()
+            if slave is None:
+                how.step(row[:4], row[4:]).equilibrium.backbone(samples)
+            else:
+                set_inputs, get_outputs, get_converged = how
+                set_inputs(row)
+                slave.doStep(k * 0.01, 0.01)
+                get_outputs()
+                get_converged()
+            times[name].append(time.perf_counter() - t0)
+    for slave in fmus + [component]:
         slave.terminate()
         slave.freeInstance()
     return {name: float(np.median(v)) for name, v in times.items()}
@@ -245,7 +272,8 @@ def per_step_costs(fmu_path, unzip_dir, steps: int = 200) -> dict:
 def test_fmi_layer_adds_under_ten_percent_to_a_warm_estimation_step(fmu_dir, tmp_path):
     costs = per_step_costs(fmu_dir / FILES["estimator"], tmp_path / "estimator")
     print("median per-step cost: " + ", ".join(f"{k} {v * 1e3:.3f} ms" for k, v in costs.items()))
-    assert costs["fmu"] - costs["direct"] < 0.1 * costs["direct"]
+    assert costs["fmu_master_io"] - costs["direct_fmu_code"] < 0.1 * costs["direct_fmu_code"]
+    assert costs["component"] - costs["direct"] < 0.1 * costs["direct"]
 
 
 if __name__ == "__main__":  # OMP_NUM_THREADS=1 python tests/test_cosim.py [steps [shape samples]]
@@ -259,9 +287,10 @@ if __name__ == "__main__":  # OMP_NUM_THREADS=1 python tests/test_cosim.py [step
     with tempfile.TemporaryDirectory() as tmp:
         path = build_fmu("estimator", ROBOT_FILE, tmp, shape_samples=samples)
         costs = per_step_costs(path, Path(tmp) / "unzipped", steps)
-    direct = costs["direct"]
     print(f"estimator, {samples} shape samples, median of {steps} warm steps:")
-    for name, value in costs.items():
-        extra = "" if name == "direct" else \
-            f"  (+{(value - direct) * 1e6:.0f} us, +{100 * (value - direct) / direct:.1f} % over direct)"
-        print(f"  {name:<10} {value * 1e3:8.3f} ms{extra}")
+    for name, base in (("direct", None), ("component", "direct"), ("direct_fmu_code", None),
+                       ("fmu", "direct_fmu_code"), ("fmu_master_io", "direct_fmu_code")):
+        value = costs[name]
+        extra = "" if base is None else (f"  FMI layer +{(value - costs[base]) * 1e6:.0f} us "
+                                         f"= +{100 * (value - costs[base]) / costs[base]:.1f} % over {base}")
+        print(f"  {name:<16} {value * 1e3:8.3f} ms{extra}")

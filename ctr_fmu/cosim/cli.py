@@ -8,6 +8,7 @@ the :class:`~ctr_fmu.cosim.master.Master`, then writes every logged signal to a 
 
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import tempfile
@@ -157,7 +158,23 @@ def plot_forces(result: CosimResult, path, title: str) -> Path:
     return Path(path)
 
 
+def _reported(command):
+    """Run a command; a missing or malformed file, or a failed FMU build, is an error message and
+    exit code 2 (InvalidInputError is reported by ctr-fmu's main the same way)."""
+    @functools.wraps(command)
+    def run(args) -> int:
+        try:
+            return command(args)
+        except (OSError, tomllib.TOMLDecodeError, RuntimeError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+
+    return run
+
+
+@_reported
 def cmd_build_fmu(args) -> int:
+    """ctr-fmu build-fmu: write the FMU and print its path."""
     from .fmu import build_fmu
 
     path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples)
@@ -165,7 +182,9 @@ def cmd_build_fmu(args) -> int:
     return 0
 
 
+@_reported
 def cmd_cosim(args) -> int:
+    """ctr-fmu cosim: run the scenario, write <name>.csv and <name>.png; exit code 1 on a fault."""
     scenario = load_scenario(args.scenario)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -74,7 +74,10 @@ class Unit:
         self.table = table
         self.resources = None if resources is None else Path(resources)
         self._inputs = table.vrs("input")
-        self._outputs = table.vrs("output")
+        outputs = table.vrs("output")
+        if not outputs or outputs != tuple(range(outputs[0], len(table))):
+            raise ValueError(f"unit {table.unit}: its table must end with its outputs")
+        self._outputs = slice(outputs[0], len(table))
         self._converged = table.vr("converged") if "converged" in table.names("output") else None
         self._residual = table.vr("residual_norm") if "residual_norm" in table.names("output") else None
         self.reset()
@@ -159,8 +162,7 @@ class Unit:
         except Exception as exc:  # an unexpected error must not escape into the FMI layer (it would crash the host)
             detail = "".join(traceback.format_exception(exc)).rstrip()
             return self._fail(f"{where} discarded: {type(exc).__name__}: {exc}\n{detail}")
-        for vr, value in zip(self._outputs, outputs):
-            self.values[vr] = value
+        self.values[self._outputs] = outputs
         return OK
 
     def _fail(self, message: str, residual_norm: float = math.nan) -> int:

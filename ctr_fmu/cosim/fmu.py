@@ -66,7 +66,9 @@ class UnitSlave(Fmi2Slave):
     shape_samples = 50
 
     def __init__(self, **kwargs):
-        _SCRIPT_NAMESPACES.append(vars(sys.modules[type(self).__module__]))
+        script = sys.modules.get(type(self).__module__)  # absent only for pythonfmu's build-time instance
+        if script is not None:
+            _SCRIPT_NAMESPACES.append(vars(script))
         super().__init__(**kwargs)
         self.unit = self.make_unit()
         for vr, var in enumerate(self.unit.table):
@@ -82,11 +84,19 @@ class UnitSlave(Fmi2Slave):
 
     def get_real(self, vrs):
         """pythonfmu's get_real (the hot path: every output at every step) without a getter call
-        per variable; any other value reference goes to pythonfmu's, which names it."""
+        per variable; a value reference that is not Real goes to pythonfmu's, which names it."""
         if not self._reals.issuperset(vrs):
             return super().get_real(vrs)
         values = self.unit.values
         return [float(values[vr]) for vr in vrs]
+
+    def set_real(self, vrs, values):
+        """pythonfmu's set_real (every input at every step) with one log flush per call."""
+        if not self._reals.issuperset(vrs):
+            return super().set_real(vrs, values)
+        for vr, value in zip(vrs, values):
+            self.unit.set(vr, value)
+        self._flush()
 
     def _set(self, vr: int, value) -> None:
         self.unit.set(vr, value)

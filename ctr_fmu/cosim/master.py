@@ -7,9 +7,9 @@ and output of every unit at every communication point. A unit is any object with
 of fmpy's ``FMU2Slave``: a real FMU (:meth:`Master.add_fmu`) or an in-process
 :class:`~ctr_fmu.cosim.components.Component` (:meth:`Master.add_component`), driven by the same code.
 
-Faults: a call that raises (fmpy raises ``FMICallException`` for any status above fmi2Warning) or,
-during initialisation, logs a message at fmi2Discard or above, is recorded as a :class:`Fault` with
-the time, the unit, the call and the unit's own log lines as the reason. A discarded step can be
+Faults: a call that raises (fmpy raises ``FMICallException`` for any status above fmi2Warning) or
+logs a message at fmi2Discard or above is recorded as a :class:`Fault` with the time, the unit, the
+call and the unit's own log lines as the reason. A discarded step can be
 retried in smaller steps: the unit is re-stepped from its last good state through substeps whose
 inputs move linearly from the inputs of its last good step to the new ones, halving the substep on
 failure (``retries`` halvings at most). If that fails too, ``on_fault="stop"`` ends the run and
@@ -28,6 +28,7 @@ import logging
 import shutil
 import tempfile
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Callable
 
@@ -39,6 +40,11 @@ ALGORITHMS = ("gauss-seidel", "jacobi")
 FAULT_POLICIES = ("stop", "continue")
 _LOG = logging.getLogger(__name__)
 _PY_LEVEL = {OK: logging.INFO, WARNING: logging.WARNING}
+
+
+def status_label(status: int) -> str:
+    """``"DISCARD"`` for 2, etc.; the number itself for an illegal status."""
+    return STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else str(status)
 
 
 @dataclass(frozen=True)
@@ -63,7 +69,7 @@ class Fault:
     action: str
 
     def __str__(self):
-        return (f"t = {self.time:.9g} s, unit {self.unit}: {self.call} returned {STATUS_LABELS[self.status]}"
+        return (f"t = {self.time:.9g} s, unit {self.unit}: {self.call} returned {status_label(self.status)}"
                 f" ({self.reason}); {self.action}")
 
 
@@ -109,6 +115,8 @@ class _Unit:
     status: int = OK
     instantiated: bool = False
     fatal: bool = False
+    readers: list | None = None  # [(output names, getter)] by type, made at the first read
+    setters: dict = field(default_factory=dict)  # (type, value references) -> setter
 
 
 def ports_of(variables) -> dict[str, Port]:
@@ -129,8 +137,52 @@ def _parse_start(type_: str, text):
     if type_ == "Integer":
         return int(text)
     if type_ == "Boolean":
-        return int(text in ("true", "1", True))
+        return int(text in ("true", "1"))
     return text
+
+
+_CTYPES = {"Real": "fmi2Real", "Integer": "fmi2Integer", "Boolean": "fmi2Boolean"}
+
+
+def _arrays(slave, type_: str, vrs):
+    """(fmi2Get<type_> or None, fmi2Set<type_>, vr array, value array) for fmpy's FMU2Slave; None
+    for any other slave and for String."""
+    if type_ not in _CTYPES or not hasattr(slave, f"fmi2Get{type_}"):
+        return None
+    import fmpy.fmi2 as fmi2
+
+    return (getattr(slave, f"fmi2Get{type_}"), getattr(slave, f"fmi2Set{type_}"),
+            (fmi2.fmi2ValueReference * len(vrs))(*vrs), (getattr(fmi2, _CTYPES[type_]) * len(vrs))())
+
+
+def getter(slave, type_: str, vrs) -> Callable[[], list]:
+    """``slave.get<type_>(vrs)`` for fixed value references. For fmpy's ``FMU2Slave`` it goes
+    through preallocated ctypes arrays: fmpy's list API spends about 60 us converting the 157
+    outputs of an estimator step, the FMU itself about 12 us. Raises as the list API does."""
+    arrays = _arrays(slave, type_, vrs)
+    if arrays is None:
+        return partial(getattr(slave, f"get{type_}"), list(vrs))
+    get, _, vr_array, values = arrays
+
+    def read() -> list:
+        get(slave.component, vr_array, len(vr_array), values)
+        return values[:]
+
+    return read
+
+
+def setter(slave, type_: str, vrs) -> Callable[[list], None]:
+    """``slave.set<type_>(vrs, values)`` for fixed value references (see :func:`getter`)."""
+    arrays = _arrays(slave, type_, vrs)
+    if arrays is None:
+        return partial(getattr(slave, f"set{type_}"), list(vrs))
+    _, set_, vr_array, values = arrays
+
+    def write(new) -> None:
+        values[:] = new
+        set_(slave.component, vr_array, len(vr_array), values)
+
+    return write
 
 
 def _callbacks(logger):
@@ -186,7 +238,8 @@ class Master:
     # -- set-up ---------------------------------------------------------------------------------
     def add_unit(self, name: str, slave, variables, parameters: dict | None = None) -> None:
         """Add a slave with fmpy's ``FMU2Slave`` API, not yet instantiated; ``variables`` is its
-        variable table or fmpy ``ModelDescription``; ``parameters`` are set before initialisation."""
+        variable table or fmpy ``ModelDescription``; ``parameters`` are set before initialisation.
+        The slave's instance name becomes ``name`` (log lines are matched to units by it)."""
         if name in self.units:
             raise ValueError(f"a unit named {name!r} exists already")
         ports = ports_of(variables)
@@ -302,8 +355,8 @@ class Master:
                 self._call(u, "set inputs", lambda: self._set(u, inputs))
                 u.applied.update(inputs)
                 u.good_inputs.update(inputs)
-                self._call(u, "fmi2ExitInitializationMode", u.slave.exitInitializationMode, strict=True)
-                self._read(u)
+                self._call(u, "fmi2ExitInitializationMode", u.slave.exitInitializationMode)
+                self._call(u, "get outputs", lambda: self._read(u))
             except _StepFailed as exc:
                 u.status = exc.status
                 return Fault(start_time, u.name, exc.call, exc.status, exc.reason, "stopped")
@@ -318,11 +371,15 @@ class Master:
         for u in self.units.values():
             inputs = planned[u.name] if self.algorithm == "jacobi" else self._inputs_for(u, t)
             fault = self._advance(u, t, inputs)
-            self._read(u)
             if fault is not None:
                 faults.append(fault)
                 if fault.action == "stopped":
                     return True
+            try:  # after fmi2Discard too: the outputs of the unit's last good state
+                self._call(u, "get outputs", lambda: self._read(u))
+            except _StepFailed as exc:
+                faults.append(Fault(t, u.name, exc.call, exc.status, exc.reason, "stopped"))
+                return True
         return False
 
     def _advance(self, u: _Unit, t: float, inputs: dict) -> Fault | None:
@@ -393,14 +450,20 @@ class Master:
             vrs.append(port.vr)
             vals.append(value)
         for type_, (vrs, vals) in by_type.items():
-            getattr(u.slave, f"set{type_}")(vrs, vals)
+            key = (type_, tuple(vrs))
+            if key not in u.setters:
+                u.setters[key] = setter(u.slave, type_, vrs)
+            u.setters[key](vals)
 
     def _read(self, u: _Unit) -> None:
-        for type_ in ("Real", "Integer", "Boolean"):
-            names = [n for n, p in u.ports.items() if p.causality == "output" and p.type == type_]
-            if names:
-                values = getattr(u.slave, f"get{type_}")([u.ports[n].vr for n in names])
-                u.outputs.update(zip(names, values))
+        if u.readers is None:
+            u.readers = []
+            for type_ in ("Real", "Integer", "Boolean"):
+                names = [n for n, p in u.ports.items() if p.causality == "output" and p.type == type_]
+                if names:
+                    u.readers.append((names, getter(u.slave, type_, [u.ports[n].vr for n in names])))
+        for names, read in u.readers:
+            u.outputs.update(zip(names, read()))
 
     def _row(self) -> dict:
         row = {}
@@ -411,9 +474,10 @@ class Master:
         return row
 
     # -- calls, logging, teardown ---------------------------------------------------------------
-    def _call(self, u: _Unit, call: str, fn, strict: bool = False):
-        """Run one call of ``u``; raise _StepFailed with the unit's log lines as the reason if it
-        raises or (``strict``, for calls that cannot return fmi2Discard) logs at fmi2Discard or above."""
+    def _call(self, u: _Unit, call: str, fn) -> None:
+        """Run one call of ``u``; raise _StepFailed, with the unit's log lines as the reason, if it
+        raises or logs at fmi2Discard or above (how a pythonfmu FMU reports an error it cannot
+        return, e.g. a bad parameter at exitInitializationMode)."""
         self._pending[u.name] = []
         try:
             fn()
@@ -421,9 +485,9 @@ class Master:
             status = getattr(exc, "status", ERROR)
             u.fatal |= status >= FATAL
             raise _StepFailed(call, status, self._reason(u, f"{type(exc).__name__}: {exc}")) from exc
-        bad = [m for s, m in self._pending[u.name] if s >= DISCARD]
-        if strict and bad:
-            raise _StepFailed(call, max(s for s, _ in self._pending[u.name]), "; ".join(bad))
+        bad = [(s, m) for s, m in self._pending[u.name] if s >= DISCARD]
+        if bad:
+            raise _StepFailed(call, max(s for s, _ in bad), "; ".join(m for _, m in bad))
 
     def _reason(self, u: _Unit, fallback: str) -> str:
         lines = [m for s, m in self._pending.get(u.name, []) if s >= DISCARD]
@@ -435,7 +499,7 @@ class Master:
         self._pending.setdefault(name, []).append((status, text))
         self._messages.append((self._now, name, status, text))
         _LOG.log(_PY_LEVEL.get(status, logging.ERROR), "t = %.9g s, %s: [%s] %s", self._now, name,
-                 STATUS_LABELS[status] if 0 <= status < len(STATUS_LABELS) else status, text)
+                 status_label(status), text)
 
     def _free_all(self) -> None:
         """Terminate and free every instantiated unit (not after fmi2Fatal: freeing a pythonfmu
