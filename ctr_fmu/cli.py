@@ -1,4 +1,5 @@
-"""Command line: ``ctr-fmu forward | table2 | bench``. Units are converted here, at the edge."""
+"""Command line: ``ctr-fmu forward | table2 | estimate | estimate-study | tune | crossval | build-fmu |
+cosim | bench``. Units are converted here, at the edge."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .cosim.cli import add_parsers as add_cosim_parsers
 from .crossval import add_parser as add_crossval_parser
 from .description import load_robot
 from .errors import InvalidInputError
@@ -238,6 +240,7 @@ def build_parser():
     p.set_defaults(func=cmd_bench)
 
     add_crossval_parser(sub)
+    add_cosim_parsers(sub)
     return parser
 
 

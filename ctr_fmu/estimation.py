@@ -432,19 +432,19 @@ def _solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
     meas = _measured("summed", tau_b, sigma)
     P = _reading_rows("summed", sigma)
     n = model.nq - 4
-    # rows: shape rows / (EI1 + EI2), then the three summed readings in units of their std, times tol
-    # (so that a converged norm means both the model and the readings are matched to tolerance)
+    # rows: shape rows / (EI1 + EI2), then the three summed readings in units of their std: a
+    # converged norm means both are matched to the tolerance (the system is square)
 
     def fun(y):
         R = model.residual(np.concatenate([q_b, y[:n]]), y[n:])
-        return np.concatenate([R[4:] / EI, meas(R[:4]) * tol])
+        return np.concatenate([R[4:] / EI, meas(R[:4])])
 
     def jac(y):
         q = np.concatenate([q_b, y[:n]])
         A = model.jacobian(q, y[n:], model.shape_cols)
         B = model.force_jacobian(model.evaluate(q, y[n:]))
         top = np.hstack([A[4:], B[4:]]) / EI
-        bottom = P @ np.hstack([A[:4], B[:4]]) * tol
+        bottom = P @ np.hstack([A[:4], B[:4]])
         return np.vstack([top, bottom])
 
     r = newton.solve(fun, jac, np.concatenate([q_s, F]), scale=1.0, tol=tol, max_iter=max_iter,

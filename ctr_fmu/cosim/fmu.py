@@ -104,7 +104,8 @@ class UnitSlave(Fmi2Slave):
 
     def _flush(self) -> None:
         for status, message in self.unit.drain():
-            self.log(message, Fmi2Status(status))
+            # FMI hosts treat the message as a printf format: escape the percent signs
+            self.log(message.replace("%", "%%"), Fmi2Status(status))
 
     def exit_initialization_mode(self):
         self.unit.initialize()
