@@ -90,3 +90,13 @@ def test_infeasible_base_kinematics_and_method(robot):
         ctr_fmu.estimate(robot, [0.3, 0.35, 0, 0], [0, 0, 0, 0])
     with pytest.raises(InvalidInputError, match="method"):
         ctr_fmu.estimate(robot, Q_B, [0, 0, 0, 0], method="fsolve")
+
+
+def test_summed_readings_are_matched_to_tolerance_at_fixed_base_kinematics(robot):
+    """Regression: the summed rows must match the readings to the tolerance, not to one reading_std."""
+    q_b = np.array([0.04, 0.08, 0.3, -0.2])
+    tracker = ctr_fmu.EstimatorTracker(robot, method="summed")
+    for k in range(6):
+        F = np.array([0.01, -0.01, 0.005]) * k
+        est = tracker.step(q_b, ctr_fmu.forward(robot, q_b, F).tau_b)
+        assert est.converged and np.abs(est.tip_force - F).max() < 1e-7
