@@ -25,7 +25,7 @@ from ._jit import njit
 from .elastic import elastic_force
 from .errors import InvalidInputError
 from .kinematics import forward_kinematics, generalised_force, tip_jacobian, trajectory_width
-from .layout import IP_N, ModelArrays, model_arrays
+from .layout import ModelArrays, model_arrays
 from .robot import MAX_BASIS_ORDER, Robot
 
 FRAMES = ("local", "spatial")
