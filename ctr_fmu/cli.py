@@ -172,6 +172,20 @@ def cmd_tune(args):
     return 0 if d.stable else 1
 
 
+def cmd_scenario(args):
+    from .plotting import plot_perception
+    from .scenario import run
+
+    out = Path(args.out)
+    job, per = run(args.scenario, out=out)
+    if per is None:
+        return 1
+    plot_perception(job, per, out / "perception.png")
+    print(f"log written to {out / (job.cfg.name + '.csv')}, figure to {out / 'perception.png'}")
+    print("hybrid position/force control (Section IV-C): not implemented yet")
+    return 0
+
+
 def cmd_bench(args):
     from .bench import main as bench_main
 
@@ -234,6 +248,11 @@ def build_parser():
     p.add_argument("--kp-gain", type=float, default=0.1, help="k_eff Kp (dimensionless loop gain)")
     p.add_argument("--ki-gain", type=float, default=0.3, help="k_eff Ki Ts (dimensionless loop gain)")
     p.set_defaults(func=cmd_tune)
+
+    p = sub.add_parser("scenario", help="the seed's intervention: navigation until contact, palpation, perception")
+    p.add_argument("--scenario", default=str(DEFAULT_ROBOT.parent / "scenario.toml"), help="scenario file (TOML)")
+    p.add_argument("--out", default="out", help="directory for the CSV log and the figures")
+    p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")
     p.add_argument("--repeats", type=int, default=50)

@@ -67,7 +67,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
     else:
         q_b = validate_q_b(robot, guess, name="guess")
         eq = None
-    if np.any(_margins(robot, q_b) < margin):
+    if np.any(_margins(robot, q_b) < margin * (1.0 - 1e-9)):
         raise InvalidInputError("guess", q_b.tolist(), f"base kinematics with every section at least {margin:g} m long")
     kw = dict(frame=frame, variant=variant, gravity=gravity)
     if eq is None:

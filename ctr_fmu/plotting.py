@@ -40,3 +40,44 @@ def _equal_axes(ax, pts):
     c, r = (lo + hi) / 2, (hi - lo).max() / 2
     for set_lim, ci in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), c):
         set_lim(ci - r, ci + r)
+
+
+def plot_perception(job, perception, path):
+    """Seed Fig. 5: the robot at the end of palpation, the navigation path, the radial lines and
+    the perceived sphere against the true one (mm)."""
+    fig = plt.figure(figsize=(7.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    rows = job.log.rows
+    nav = np.array([r["est_tip"] for r in rows if r["stage"] == "navigation"]) * 1e3
+    ax.plot(nav[:, 0], nav[:, 1], nav[:, 2], color="k", lw=2.5, label="navigation (estimated tip)")
+    inner = job.plant.backbone(120) * 1e3
+    outer = job.plant.outer_backbone(80) * 1e3
+    ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5, label="inner tube")
+    ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8, label="outer tube")
+    ax.scatter([0], [0], [0], color="red", s=60, label="insertion orifice")
+    c = perception.centre * 1e3
+    for r in rows:
+        if r["stage"] == "palpation" and np.linalg.norm(r["est_force"]) > job.cfg.contact_threshold:
+            p = r["est_tip"] * 1e3
+            u = r["est_force"] / np.linalg.norm(r["est_force"])
+            t = np.dot(c - p, u)
+            seg = np.array([p, p + t * u])
+            ax.plot(seg[:, 0], seg[:, 1], seg[:, 2], "k--", lw=0.6)
+    uu, vv = np.meshgrid(np.linspace(0, 2 * np.pi, 30), np.linspace(0, np.pi, 15))
+    for centre, radius, colour, lab in ((np.array(job.cfg.sphere.centre) * 1e3, job.cfg.sphere.radius * 1e3,
+                                         "0.6", "true sphere"), (c, perception.radius * 1e3, "tab:cyan", "perceived")):
+        X = centre[0] + radius * np.cos(uu) * np.sin(vv)
+        Y = centre[1] + radius * np.sin(uu) * np.sin(vv)
+        Z = centre[2] + radius * np.cos(vv)
+        ax.plot_wireframe(X, Y, Z, color=colour, lw=0.4, alpha=0.6, label=lab)
+    ax.scatter(*c, color="tab:cyan", s=40)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title("Navigation, palpation and the perceived sphere (Fig. 5)")
+    _equal_axes(ax, np.concatenate([inner, nav, [c + perception.radius * 1e3, c - perception.radius * 1e3]]))
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+    return path

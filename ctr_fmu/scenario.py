@@ -1,0 +1,223 @@
+"""The simulated intervention of the seed's Section IV: navigation until contact, then perception.
+
+Stage 1 (IV-A): inverse kinematics to each way-point with zero tip force, linear ramping of q_b in
+small steps; at every step the robot (the plant: the forward problem in contact with the true
+sphere) produces the base loads, the estimator turns them into a tip force, and contact is
+detected when its magnitude exceeds a threshold set above the free-motion estimation noise.
+
+Stage 2 (IV-B): palpation moves from the first contact (targets past the contact point, at
+tangential offsets), estimation at every step; the centre is the least-squares intersection of
+the radial lines through the estimated contact points along the estimated forces, the radius and
+the polynomial force field come from eq. (21).
+
+The scenario file (``models/scenario.toml``) holds the sphere, way-points, thresholds and steps,
+in unit-suffixed keys.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .contact import forward_in_contact
+from .description import load_robot, tomllib
+from .environment import SoftSphere
+from .errors import InvalidInputError, check_finite
+from .estimation import EstimatorTracker
+from .forward import forward
+from .inverse import inverse_kinematics
+from .perception import fit_force_field, intersect_radial_lines
+from .robot import Robot
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """A scenario file in SI units."""
+
+    name: str
+    robot: Robot
+    sphere: SoftSphere
+    start_q_b: np.ndarray
+    waypoints: np.ndarray  # (k, 3) m
+    steps_per_segment: int
+    contact_threshold: float  # N
+    method: str
+    palpation_depth: float  # m
+    palpation_offsets: np.ndarray  # (k, 2) m, tangential
+    steps_per_move: int
+    field_order: int
+
+
+def _vectors(table, key, where, width, scale):
+    value = table.get(key)
+    arr = np.asarray(value, dtype=float) if value is not None else None
+    if arr is None or arr.ndim != 2 or arr.shape[1] != width or not np.isfinite(arr).all():
+        raise InvalidInputError(f"{where}.{key}", value, f"a list of [{width} numbers]")
+    return arr * scale
+
+
+def _int(table, key, where, lo):
+    v = table.get(key)
+    if not isinstance(v, int) or v < lo:
+        raise InvalidInputError(f"{where}.{key}", v, f"an integer >= {lo}")
+    return v
+
+
+def load_scenario(path) -> ScenarioConfig:
+    """Read and validate an intervention scenario file."""
+    path = Path(path)
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except FileNotFoundError:
+        raise InvalidInputError("scenario file", str(path), "an existing TOML file") from None
+    sp, nav, per = data.get("sphere", {}), data.get("navigation", {}), data.get("perception", {})
+    robot = load_robot(path.parent / data.get("robot", "table1.toml"))
+    sphere = SoftSphere(centre=tuple(np.asarray(sp.get("centre_mm", [np.nan] * 3), float) * 1e-3),
+                        radius=check_finite("sphere.radius_mm", sp.get("radius_mm")) * 1e-3,
+                        coefficients=tuple(sp.get("force_coefficients_n_per_m_i", ())))
+    d = np.asarray(nav.get("start_d_mm", [np.nan, np.nan]), float) * 1e-3
+    a = np.radians(np.asarray(nav.get("start_alpha_deg", [0.0, 0.0]), float))
+    method = nav.get("method", "summed")
+    if method not in ("lm", "summed"):
+        raise InvalidInputError("navigation.method", method, "'lm' or 'summed'")
+    return ScenarioConfig(
+        name=str(data.get("name", path.stem)), robot=robot, sphere=sphere, start_q_b=np.concatenate([d, a]),
+        waypoints=_vectors(nav, "waypoints_mm", "navigation", 3, 1e-3),
+        steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
+        contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
+        method=method,
+        palpation_depth=check_finite("perception.palpation_depth_mm", per.get("palpation_depth_mm")) * 1e-3,
+        palpation_offsets=_vectors(per, "palpation_offsets_mm", "perception", 2, 1e-3),
+        steps_per_move=_int(per, "steps_per_move", "perception", 1),
+        field_order=_int(per, "field_order", "perception", 1),
+    )
+
+
+@dataclass
+class Log:
+    """Every step of the run (SI units): stage, base kinematics, true and estimated tip and force."""
+
+    rows: list = field(default_factory=list)
+
+    def add(self, stage, q_b, plant, est):
+        self.rows.append(dict(stage=stage, q_b=np.array(q_b), true_tip=plant.tip_position.copy(),
+                              true_force=plant.tip_force.copy(), est_tip=est.equilibrium.tip_position.copy(),
+                              est_force=est.tip_force.copy(), converged=bool(est.converged)))
+
+    def write_csv(self, path):
+        head = ["stage", "d1_mm", "d2_mm", "a1_deg", "a2_deg"] + [f"{w}_{c}_{u}" for w, u in
+                                                                    (("true_tip", "mm"), ("true_force", "N"),
+                                                                     ("est_tip", "mm"), ("est_force", "N"))
+                                                                    for c in "xyz"] + ["estimate_converged"]
+        with open(path, "w") as fh:
+            fh.write(",".join(head) + "\n")
+            for r in self.rows:
+                vals = [r["stage"], *(r["q_b"][:2] * 1e3), *np.degrees(r["q_b"][2:]), *(r["true_tip"] * 1e3),
+                        *r["true_force"], *(r["est_tip"] * 1e3), *r["est_force"], int(r["converged"])]
+                fh.write(",".join(v if isinstance(v, str) else f"{v:.9g}" for v in vals) + "\n")
+
+
+@dataclass(frozen=True)
+class Perception:
+    centre: np.ndarray
+    radius: float
+    coefficients: np.ndarray
+    lines: int
+    centre_rms_distance: float
+
+
+class Intervention:
+    """The plant (the true sphere in contact) and the estimator stepped together along q_b paths."""
+
+    def __init__(self, cfg: ScenarioConfig):
+        self.cfg = cfg
+        self.log = Log()
+        self.plant = forward_in_contact(cfg.robot, cfg.start_q_b, cfg.sphere)
+        self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None)
+        self.estimate = self.tracker.step(cfg.start_q_b, self.plant.tau_b)
+        self.q_b = cfg.start_q_b.copy()
+
+    def move_to(self, q_target, steps, stage, stop_on_contact=False):
+        """Ramp q_b linearly to ``q_target``; return True if contact was detected on the way."""
+        q0 = self.q_b.copy()
+        for k in range(1, steps + 1):
+            q = q0 + (q_target - q0) * k / steps
+            self.plant = forward_in_contact(self.cfg.robot, q, self.cfg.sphere, guess=self.plant)
+            if not self.plant.converged:
+                raise RuntimeError(f"{stage}: plant did not converge at q_b = {q}: {self.plant.message}")
+            self.estimate = self.tracker.step(q, self.plant.tau_b)
+            self.q_b = q
+            self.log.add(stage, q, self.plant, self.estimate)
+            if stop_on_contact and np.linalg.norm(self.estimate.tip_force) > self.cfg.contact_threshold:
+                return True
+        return False
+
+    def ik(self, target):
+        eq = forward(self.cfg.robot, self.q_b, np.zeros(3), frame="spatial")
+        sol = inverse_kinematics(self.cfg.robot, target, np.zeros(3), guess=eq, frame="spatial")
+        return sol.q_b, sol
+
+    def navigate(self) -> bool:
+        """Stage 1: way-points with zero-force inverse kinematics until contact."""
+        for p in self.cfg.waypoints:
+            q_target, _ = self.ik(p)
+            if self.move_to(q_target, self.cfg.steps_per_segment, "navigation", stop_on_contact=True):
+                return True
+        return False
+
+    def palpate(self) -> Perception:
+        """Stage 2: palpation moves around the first contact; perceive centre, radius and field."""
+        est = self.estimate
+        p0 = est.equilibrium.tip_position.copy()
+        n = est.tip_force / np.linalg.norm(est.tip_force)  # out of the sphere
+        t1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n, t1)
+        contacts = []
+        back = p0 + n * 1e-3  # lift off between palpations
+        for u, v in self.cfg.palpation_offsets:
+            for target, record in ((back + u * t1 + v * t2, False),
+                                   (p0 - n * self.cfg.palpation_depth + u * t1 + v * t2, True)):
+                q_target, _ = self.ik(target)
+                self.move_to(q_target, self.cfg.steps_per_move, "palpation")
+                e = self.estimate
+                if record and e.converged and np.linalg.norm(e.tip_force) > self.cfg.contact_threshold:
+                    contacts.append((e.equilibrium.tip_position.copy(), e.tip_force.copy()))
+        pts = np.array([c[0] for c in contacts])
+        frc = np.array([c[1] for c in contacts])
+        centre = intersect_radial_lines(pts, frc)
+        fit = fit_force_field(pts, frc, centre.centre, order=self.cfg.field_order)
+        return Perception(centre=centre.centre, radius=fit.radius, coefficients=fit.coefficients,
+                          lines=len(pts), centre_rms_distance=centre.rms_distance)
+
+
+def run(path=MODELS / "scenario.toml", out=None, progress=print):
+    """Run navigation and perception; return (Intervention, Perception or None)."""
+    cfg = load_scenario(path)
+    job = Intervention(cfg)
+    progress(f"[1/2] navigation through {len(cfg.waypoints)} way-points ...")
+    touched = job.navigate()
+    if not touched:
+        progress("      no contact detected")
+        return job, None
+    f = job.estimate.tip_force
+    progress(f"      contact detected at step {len(job.log.rows)}: |F_est| = {np.linalg.norm(f):.4f} N "
+             f"(true {np.linalg.norm(job.plant.tip_force):.4f} N)")
+    progress(f"[2/2] palpation: {len(cfg.palpation_offsets)} moves ...")
+    per = job.palpate()
+    sp = cfg.sphere
+    progress(f"      centre  perceived {np.round(per.centre * 1e3, 3)} mm, true {np.round(np.array(sp.centre) * 1e3, 3)} mm, "
+             f"error {np.linalg.norm(per.centre - sp.centre) * 1e3:.4f} mm ({per.lines} radial lines)")
+    progress(f"      radius  perceived {per.radius * 1e3:.4f} mm, true {sp.radius * 1e3:.4f} mm")
+    progress(f"      field   perceived a = {np.array2string(per.coefficients, precision=4)}, "
+             f"true a = {np.array2string(np.concatenate([[0.0], sp.coefficients]), precision=4)}")
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        job.log.write_csv(out / f"{cfg.name}.csv")
+    return job, per

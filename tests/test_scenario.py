@@ -1,0 +1,54 @@
+"""The intervention scenario (seed IV-A, IV-B): navigation until contact, then perception."""
+
+import numpy as np
+import pytest
+
+from ctr_fmu import InvalidInputError
+from ctr_fmu.cli import main
+from ctr_fmu.scenario import load_scenario, run
+
+from conftest import MODELS
+
+
+@pytest.fixture(scope="module")
+def result():
+    return run(MODELS / "scenario.toml", progress=lambda *_: None)
+
+
+def test_navigation_detects_contact_and_stays_free_before_it(result):
+    job, per = result
+    nav = [r for r in job.log.rows if r["stage"] == "navigation"]
+    assert per is not None
+    threshold = job.cfg.contact_threshold
+    # before detection the robot is in free space and the estimate stays below the threshold
+    assert all(np.linalg.norm(r["est_force"]) <= threshold for r in nav[:-1])
+    assert np.linalg.norm(nav[-1]["true_force"]) > 0 and np.linalg.norm(nav[-1]["est_force"]) > threshold
+
+
+def test_perceived_sphere_matches_the_truth(result):
+    job, per = result
+    sphere = job.cfg.sphere
+    assert per.lines >= 3
+    assert np.linalg.norm(per.centre - sphere.centre) < 1e-5  # m
+    assert abs(per.radius - sphere.radius) < 1e-5
+    assert np.allclose(per.coefficients[1:], sphere.coefficients, rtol=2e-2)
+
+
+def test_estimates_follow_the_true_contact_force(result):
+    job, _ = result
+    err = max(np.abs(r["est_force"] - r["true_force"]).max() for r in job.log.rows if r["converged"])
+    assert err < 1e-6
+
+
+def test_scenario_command_writes_log_and_figure(tmp_path, capsys):
+    assert main(["scenario", "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "intervention.csv").read_text().count("\n") > 50
+    assert (tmp_path / "perception.png").stat().st_size > 10_000
+
+
+def test_bad_scenario_fields(tmp_path):
+    bad = tmp_path / "s.toml"
+    text = (MODELS / "scenario.toml").read_text().replace("steps_per_segment = 12", "steps_per_segment = 0")
+    bad.write_text(text.replace('robot = "table1.toml"', f'robot = "{MODELS / "table1.toml"}"'))
+    with pytest.raises(InvalidInputError, match="steps_per_segment"):
+        load_scenario(bad)
