@@ -173,16 +173,17 @@ def cmd_tune(args):
 
 
 def cmd_scenario(args):
-    from .plotting import plot_perception
+    from .plotting import plot_perception, plot_tracking
     from .scenario import run
 
     out = Path(args.out)
-    job, per = run(args.scenario, out=out)
+    job, per, track = run(args.scenario, out=out)
     if per is None:
         return 1
     plot_perception(job, per, out / "perception.png")
-    print(f"log written to {out / (job.cfg.name + '.csv')}, figure to {out / 'perception.png'}")
-    print("hybrid position/force control (Section IV-C): not implemented yet")
+    plot_tracking(track, out / "tracking.png")
+    print(f"logs written to {out}/{job.cfg.name}.csv and {job.cfg.name}-control.csv, figures to "
+          f"{out}/perception.png (Fig. 5) and {out}/tracking.png (Fig. 6)")
     return 0
 
 

@@ -85,8 +85,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
         J = tip_position_jacobian(eq) * (1.0 / scale)  # columns in scaled base coordinates
         accepted = False
         for _ in range(10):
-            dz = J.T @ np.linalg.solve(J @ J.T + lam * np.eye(3), err)
-            step = dz / scale
+            step = _constrained_step(robot, eq.q_b, J, err, lam, scale, margin)
             t = feasible_box(robot, eq.q_b, step, margin)
             trial = forward(robot, eq.q_b + t * step, force, guess=eq, **kw)
             if trial.converged and np.linalg.norm(target - trial.tip_position) < np.linalg.norm(err):
@@ -103,6 +102,33 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
            f"target unreachable from here: the closest tip position found is {dist * 1e3:.3f} mm away "
            f"(within the feasible set, every section at least {margin * 1e3:g} mm long)")
     return replace(eq, converged=reached, message=msg, iterations=iterations)
+
+
+_CONSTRAINT_ROWS = np.array([[1.0, 0, 0, 0], [-1.0, 1.0, 0, 0], [-1.0, 0, 0, 0], [1.0, -1.0, 0, 0]])  # d g / d q_b
+
+
+def _constrained_step(robot, q_b, J, err, lam, scale, margin):
+    """Damped minimum-norm step that slides along the feasibility bounds it would cross.
+
+    Constraints at their margin whose step would violate them are made active (``c . dq = 0``) and
+    the step is recomputed in their null space, until no active bound is violated.
+    """
+    active = []
+    for _ in range(4):
+        if active:
+            C = _CONSTRAINT_ROWS[active] / scale  # rows in scaled coordinates
+            N = np.linalg.svd(C)[2][len(active):].T  # null-space basis of the active rows
+        else:
+            N = np.eye(4)
+        JN = J @ N
+        dz = N @ (JN.T @ np.linalg.solve(JN @ JN.T + lam * np.eye(3), err))
+        step = dz / scale
+        g = _margins(robot, q_b) - margin
+        blocked = [i for i in range(4) if i not in active and g[i] <= 1e-9 and _CONSTRAINT_ROWS[i] @ step < 0]
+        if not blocked:
+            return step
+        active += blocked
+    return step
 
 
 def _margins(robot, q_b):

@@ -81,3 +81,28 @@ def plot_perception(job, perception, path):
     fig.savefig(path, dpi=130)
     plt.close(fig)
     return path
+
+
+def plot_tracking(track, path):
+    """Seed Fig. 6: desired against actual path (per axis, mm) and normal force over time."""
+    t = track.result.time
+    fig, axes = plt.subplots(4, 1, figsize=(7.5, 8), sharex=True)
+    for a, name in enumerate("xyz"):
+        axes[a].plot(t, track.desired[:, a] * 1e3, "k--", lw=1.2, label="desired")
+        axes[a].plot(t, track.actual[:, a] * 1e3, color="tab:blue", lw=1.0, label="actual (true tip)")
+        axes[a].set_ylabel(f"{name} (mm)")
+    axes[0].legend(fontsize=7)
+    est = track.result["controller.normal_force_N"]
+    axes[3].plot(t, np.full_like(t, track.result["controller.desired_force_N"][-1]), "k--", lw=1.2, label="desired")
+    axes[3].plot(t, track.normal_force, color="tab:red", lw=1.0, label="true")
+    axes[3].plot(t, est, color="tab:orange", lw=0.8, ls=":", label="estimated")
+    axes[3].set_ylabel("normal force (N)")
+    axes[3].set_xlabel("time (s)")
+    axes[3].legend(fontsize=7)
+    r = track.rmse_position * 1e3
+    fig.suptitle(f"Hybrid position/force control: RMSE x {r[0]:.4f}, y {r[1]:.4f}, z {r[2]:.4f} mm, "
+                 f"|F_n| {track.rmse_force:.4f} N", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

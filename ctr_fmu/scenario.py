@@ -39,6 +39,7 @@ class ScenarioConfig:
     """A scenario file in SI units."""
 
     name: str
+    robot_file: Path
     robot: Robot
     sphere: SoftSphere
     start_q_b: np.ndarray
@@ -50,6 +51,11 @@ class ScenarioConfig:
     palpation_offsets: np.ndarray  # (k, 2) m, tangential
     steps_per_move: int
     field_order: int
+    desired_force: float  # N
+    ellipse_semi_axes: tuple[float, float]  # rad
+    period: float  # s
+    control_step: float  # s
+    duration: float  # s
 
 
 def _vectors(table, key, where, width, scale):
@@ -76,7 +82,12 @@ def load_scenario(path) -> ScenarioConfig:
     except FileNotFoundError:
         raise InvalidInputError("scenario file", str(path), "an existing TOML file") from None
     sp, nav, per = data.get("sphere", {}), data.get("navigation", {}), data.get("perception", {})
-    robot = load_robot(path.parent / data.get("robot", "table1.toml"))
+    ctl = data.get("control", {})
+    axes = np.radians(np.asarray(ctl.get("ellipse_semi_axes_deg", [np.nan, np.nan]), float))
+    if axes.shape != (2,) or not np.all((axes > 0) & (axes < 1.2)):
+        raise InvalidInputError("control.ellipse_semi_axes_deg", ctl.get("ellipse_semi_axes_deg"), "two angles in (0, 69) deg")
+    robot_file = path.parent / data.get("robot", "table1.toml")
+    robot = load_robot(robot_file)
     sphere = SoftSphere(centre=tuple(np.asarray(sp.get("centre_mm", [np.nan] * 3), float) * 1e-3),
                         radius=check_finite("sphere.radius_mm", sp.get("radius_mm")) * 1e-3,
                         coefficients=tuple(sp.get("force_coefficients_n_per_m_i", ())))
@@ -86,7 +97,7 @@ def load_scenario(path) -> ScenarioConfig:
     if method not in ("lm", "summed"):
         raise InvalidInputError("navigation.method", method, "'lm' or 'summed'")
     return ScenarioConfig(
-        name=str(data.get("name", path.stem)), robot=robot, sphere=sphere, start_q_b=np.concatenate([d, a]),
+        name=str(data.get("name", path.stem)), robot_file=robot_file, robot=robot, sphere=sphere, start_q_b=np.concatenate([d, a]),
         waypoints=_vectors(nav, "waypoints_mm", "navigation", 3, 1e-3),
         steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
@@ -95,6 +106,11 @@ def load_scenario(path) -> ScenarioConfig:
         palpation_offsets=_vectors(per, "palpation_offsets_mm", "perception", 2, 1e-3),
         steps_per_move=_int(per, "steps_per_move", "perception", 1),
         field_order=_int(per, "field_order", "perception", 1),
+        desired_force=check_finite("control.desired_force_n", ctl.get("desired_force_n")),
+        ellipse_semi_axes=(float(axes[0]), float(axes[1])),
+        period=check_finite("control.period_s", ctl.get("period_s")),
+        control_step=check_finite("control.step_s", ctl.get("step_s")),
+        duration=check_finite("control.duration_s", ctl.get("duration_s")),
     )
 
 
@@ -196,19 +212,68 @@ class Intervention:
                           lines=len(pts), centre_rms_distance=centre.rms_distance)
 
 
-def run(path=MODELS / "scenario.toml", out=None, progress=print):
-    """Run navigation and perception; return (Intervention, Perception or None)."""
+@dataclass(frozen=True)
+class Tracking:
+    """Stage 3 results: the master's log, the design, and the tracking errors."""
+
+    result: object  # ctr_fmu.cosim.master.CosimResult
+    design: object  # ctr_fmu.force_control.ForceLoopDesign
+    desired: np.ndarray  # (k, 3) m: the path on the perceived sphere at the nominal distance
+    actual: np.ndarray  # (k, 3) m: the true tip
+    normal_force: np.ndarray  # (k,) N: true contact force along the path normal
+    rmse_position: np.ndarray  # (3,) m per axis
+    rmse_force: float  # N
+
+
+def hybrid_control(job, per: Perception) -> Tracking:
+    """Stage 3 (seed IV-C): the hybrid controller closed around the co-simulated robot (master)."""
+    from .contact import forward_in_contact
+    from .force_control import design_force_loop
+    from .hybrid import HybridControllerUnit, PathSpec, hybrid_master, identify_stiffness
+
+    cfg = job.cfg
+    p0 = job.estimate.equilibrium.tip_position
+    path = PathSpec(normal=(p0 - per.centre) / np.linalg.norm(p0 - per.centre), semi_axes=cfg.ellipse_semi_axes,
+                    period=cfg.period, force=cfg.desired_force)
+    probe = HybridControllerUnit(cfg.robot, per.centre, per.radius, per.coefficients, path,
+                                 design_force_loop(1.0, cfg.control_step), job.plant)
+    n0 = path.direction(0.0)
+    D = probe.distance
+    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe._field(per.radius - D) * n0, guess=job.plant,
+                               frame="spatial")
+    if not start.converged:
+        raise RuntimeError(f"the start of the path is not reachable: {start.message}")
+    design = design_force_loop(identify_stiffness(cfg.robot, cfg.sphere, probe, start), cfg.control_step)
+    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere, guess=job.plant)
+    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start)
+    res = master.run(0.0, cfg.duration)
+    if not res.completed:
+        raise RuntimeError(f"hybrid control stopped: {res.faults}")
+    tip = np.stack([res[f"robot.tip_{c}_m"] for c in "xyz"], axis=1)
+    force = np.stack([res[f"robot.contact_force_{c}_N"] for c in "xyz"], axis=1)
+    dirs = np.array([path.direction(t) for t in res.time])
+    desired = per.centre + probe.distance * dirs
+    fn = np.einsum("ij,ij->i", force, dirs)
+    k0 = 1  # the first row is the initial state, before the loop has acted
+    return Tracking(result=res, design=design, desired=desired, actual=tip, normal_force=fn,
+                    rmse_position=np.sqrt(np.mean((tip[k0:] - desired[k0:]) ** 2, axis=0)),
+                    rmse_force=float(np.sqrt(np.mean((fn[k0:] - cfg.desired_force) ** 2))))
+
+
+def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True):
+    """Run navigation, perception and (``control``) hybrid control; return
+    ``(Intervention, Perception or None, Tracking or None)``."""
     cfg = load_scenario(path)
     job = Intervention(cfg)
-    progress(f"[1/2] navigation through {len(cfg.waypoints)} way-points ...")
+    progress(f"[1/3] navigation through {len(cfg.waypoints)} way-points ...")
     touched = job.navigate()
     if not touched:
         progress("      no contact detected")
-        return job, None
+        return job, None, None
     f = job.estimate.tip_force
     progress(f"      contact detected at step {len(job.log.rows)}: |F_est| = {np.linalg.norm(f):.4f} N "
              f"(true {np.linalg.norm(job.plant.tip_force):.4f} N)")
-    progress(f"[2/2] palpation: {len(cfg.palpation_offsets)} moves ...")
+    progress(f"[2/3] palpation: {len(cfg.palpation_offsets)} moves ...")
     per = job.palpate()
     sp = cfg.sphere
     progress(f"      centre  perceived {np.round(per.centre * 1e3, 3)} mm, true {np.round(np.array(sp.centre) * 1e3, 3)} mm, "
@@ -216,8 +281,20 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print):
     progress(f"      radius  perceived {per.radius * 1e3:.4f} mm, true {sp.radius * 1e3:.4f} mm")
     progress(f"      field   perceived a = {np.array2string(per.coefficients, precision=4)}, "
              f"true a = {np.array2string(np.concatenate([[0.0], sp.coefficients]), precision=4)}")
+    track = None
+    if control:
+        progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
+                 "through the co-simulation master ...")
+        track = hybrid_control(job, per)
+        for line in track.design.summary().splitlines():
+            progress("      " + line)
+        r = track.rmse_position * 1e3
+        progress(f"      tracking RMSE x {r[0]:.4f} mm, y {r[1]:.4f} mm, z {r[2]:.4f} mm, normal force "
+                 f"{track.rmse_force:.5f} N (desired {cfg.desired_force:g} N)")
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         job.log.write_csv(out / f"{cfg.name}.csv")
-    return job, per
+        if track is not None:
+            track.result.to_csv(out / f"{cfg.name}-control.csv")
+    return job, per, track

@@ -11,8 +11,13 @@ from conftest import MODELS
 
 
 @pytest.fixture(scope="module")
-def result():
+def full():
     return run(MODELS / "scenario.toml", progress=lambda *_: None)
+
+
+@pytest.fixture(scope="module")
+def result(full):
+    return full[:2]
 
 
 def test_navigation_detects_contact_and_stays_free_before_it(result):
@@ -40,10 +45,23 @@ def test_estimates_follow_the_true_contact_force(result):
     assert err < 1e-6
 
 
-def test_scenario_command_writes_log_and_figure(tmp_path, capsys):
+def test_hybrid_control_holds_the_force_and_follows_the_path(full):
+    job, per, track = full
+    assert track.design.stable
+    assert track.result.completed and not track.result.faults
+    # the path really moves (an ellipse of several mm) and the tip follows it
+    assert np.ptp(track.desired, axis=0).max() > 5e-3
+    assert track.rmse_position.max() < 1e-5  # m
+    assert track.rmse_force < 1e-3  # N, desired 0.2 N
+    assert np.allclose(track.normal_force[1:], job.cfg.desired_force, atol=2e-3)
+
+
+def test_scenario_command_writes_logs_and_figures(tmp_path, capsys):
     assert main(["scenario", "--out", str(tmp_path)]) == 0
     assert (tmp_path / "intervention.csv").read_text().count("\n") > 50
+    assert (tmp_path / "intervention-control.csv").read_text().count("\n") > 50
     assert (tmp_path / "perception.png").stat().st_size > 10_000
+    assert (tmp_path / "tracking.png").stat().st_size > 10_000
 
 
 def test_bad_scenario_fields(tmp_path):

@@ -1,0 +1,170 @@
+"""Stage 3 of the intervention (seed IV-C): hybrid position/force control along an ellipse
+projected on the perceived sphere, closed around the co-simulated robot through the master.
+
+Units, stepped Gauss-Seidel in this order every communication step ``Ts``:
+
+* ``controller`` (this module): reads the estimator's tip force and tip position of the previous
+  step; the position part puts the target on the path ``c + D n(t)`` (``c`` the perceived centre,
+  ``n(t)`` the direction of a projected ellipse), the force part is the PI loop of
+  :mod:`ctr_fmu.force_control` on the normal force, which moves the target's depth; constrained
+  inverse kinematics with the perceived force field (the tip force the target implies) gives q_b.
+* ``robot``: the plant, the robot in contact with the true sphere (the forward problem with the
+  model-based tip force, :func:`ctr_fmu.contact.forward_in_contact`), out: the four base loads.
+* ``estimator``: the estimator unit of :mod:`ctr_fmu.cosim.components` (tip force from q_b and
+  the base loads alone).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contact import forward_in_contact
+from .cosim.components import Component, EstimatorUnit, StepFailure, Unit
+from .cosim.master import Master
+from .cosim.variables import Q_B, Q_B_START, TAU_B, TIP_FORCE, TIP_POSITION, Variable, VariableTable, _signals
+from .description import load_robot
+from .environment import SoftSphere
+from .force_control import DiscretePI, ForceLoopDesign
+from .inverse import inverse_kinematics
+
+
+@dataclass(frozen=True)
+class PathSpec:
+    """The ellipse projected on the sphere: ``n(t) ~ n0 + tan(a) cos(w t) t1 + tan(b) sin(w t) t2``."""
+
+    normal: np.ndarray  # n0, unit, out of the sphere
+    semi_axes: tuple[float, float]  # rad
+    period: float  # s
+    force: float  # desired normal force, N
+
+    def direction(self, t: float) -> np.ndarray:
+        n0 = self.normal
+        t1 = np.cross(n0, [0.0, 0.0, 1.0]) if abs(n0[2]) < 0.9 else np.cross(n0, [1.0, 0.0, 0.0])
+        t1 /= np.linalg.norm(t1)
+        t2 = np.cross(n0, t1)
+        w = 2 * np.pi / self.period
+        v = n0 + np.tan(self.semi_axes[0]) * (np.cos(w * t) - 1.0) * t1 + np.tan(self.semi_axes[1]) * np.sin(w * t) * t2
+        return v / np.linalg.norm(v)
+
+
+def contact_robot_table(robot_file: str) -> VariableTable:
+    """The plant in contact: q_b in; base loads, tip and true contact force out."""
+    params = (Variable("robot_file", "String", "parameter", str(robot_file), "", "robot description (TOML)"),)
+    outputs = _signals(TAU_B, "output") + _signals(TIP_POSITION, "output") + tuple(
+        Variable(f"contact_force_{c}_N", "Real", "output", None, "N", f"true contact force, spatial {c}") for c in "xyz")
+    outputs += (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),)
+    return VariableTable("robot", params + _signals(Q_B, "input", Q_B_START) + outputs)
+
+
+class ContactRobotUnit(Unit):
+    """The robot pressing on the true sphere, the contact resolved inside the step."""
+
+    def __init__(self, robot_file, sphere: SoftSphere, start=None):
+        super().__init__(contact_robot_table(str(robot_file)))
+        self.sphere = sphere
+        self.start = start
+
+    def _configure(self):
+        self.robot = load_robot(self.parameter("robot_file"))
+        self.last = self.start
+
+    def _solve(self, x):
+        eq = forward_in_contact(self.robot, x[:4], self.sphere, guess=self.last)
+        if not eq.converged:
+            raise StepFailure(f"contact solve did not converge: {eq.message}", eq.residual_norm)
+        self.last = eq
+        return eq.tau_b.tolist() + eq.tip_position.tolist() + eq.tip_force.tolist() + [True]
+
+
+def controller_table() -> VariableTable:
+    inputs = _signals(TIP_FORCE, "input", (0.0,) * 3) + _signals(TIP_POSITION, "input", (0.0,) * 3)
+    outputs = _signals(Q_B, "output") + tuple(
+        Variable(f"target_{c}_m", "Real", "output", None, "m", f"commanded tip target, {c}") for c in "xyz")
+    outputs += (Variable("desired_force_N", "Real", "output", None, "N", "desired normal force"),
+                Variable("normal_force_N", "Real", "output", None, "N", "estimated normal force"),
+                Variable("depth_command_m", "Real", "output", None, "m", "force-loop correction of the depth"))
+    return VariableTable("controller", inputs + outputs)
+
+
+class HybridControllerUnit(Unit):
+    """Hybrid position/force controller (see the module docstring) as a co-simulation unit."""
+
+    def __init__(self, robot, centre, radius, coefficients, path: PathSpec, design: ForceLoopDesign, start_eq):
+        super().__init__(controller_table())
+        self.robot, self.centre, self.radius = robot, np.asarray(centre), radius
+        self.coefficients = np.asarray(coefficients)  # a_0..a_n of the perceived field
+        self.path, self.design, self.start_eq = path, design, start_eq
+        self.distance = self.radius - self._depth_for(path.force)
+
+    def _field(self, s):
+        return float(np.polynomial.polynomial.polyval(s, self.coefficients)) if s > 0 else 0.0
+
+    def _depth_for(self, force):
+        """Penetration at which the perceived field gives ``force`` (monotone bisection)."""
+        lo, hi = 0.0, self.radius
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if self._field(mid) < force else (lo, mid)
+        return 0.5 * (lo + hi)
+
+    def _configure(self):
+        self.pi = DiscretePI(self.design)
+        self.eq = self.start_eq
+        self.t = 0.0
+        self.first = True  # the initial solve has no force reading yet
+
+    def step(self, current_time, step_size):
+        self.t = current_time + step_size
+        return super().step(current_time, step_size)
+
+    def _solve(self, x):
+        F, tip = np.array(x[:3]), np.array(x[3:])
+        n = self.path.direction(self.t)
+        radial = tip - self.centre
+        normal_force = float(F @ (radial / np.linalg.norm(radial)))
+        delta = 0.0 if self.first else self.pi.step(self.path.force - normal_force)
+        self.first = False
+        D = self.distance - delta
+        target = self.centre + D * n
+        model_force = self._field(self.radius - D) * n  # what the perceived field pushes back with
+        sol = inverse_kinematics(self.robot, target, model_force, guess=self.eq, frame="spatial")
+        if not sol.converged:
+            raise StepFailure(f"constrained inverse kinematics failed: {sol.message}")
+        self.eq = sol
+        return sol.q_b.tolist() + target.tolist() + [self.path.force, normal_force, delta]
+
+
+def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
+                  start_ik) -> Master:
+    """controller -> robot (true contact) -> estimator, Gauss-Seidel with step ``design.Ts``."""
+    robot = load_robot(robot_file)
+    m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
+    m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
+                                                                 perceived.coefficients, path, design, start_ik)))
+    m.add_component("robot", Component(ContactRobotUnit(robot_file, true_sphere, start_plant)))
+    m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
+                    {"frame": "spatial"})
+    q_names = [name for name, _, _ in Q_B]
+    m.connect("controller", "robot", q_names)
+    m.connect("controller", "estimator", q_names)
+    m.connect("robot", "estimator", [name for name, _, _ in TAU_B])
+    m.connect("estimator", "controller", [name for name, _, _ in TIP_FORCE] + [name for name, _, _ in TIP_POSITION])
+    return m
+
+
+def identify_stiffness(robot, sphere, perceived_ctrl: HybridControllerUnit, eq, step=2e-4) -> float:
+    """``d F_n / d depth`` (N/m) through the plant: two contact solves at commanded depths differing
+    by ``step`` along the initial normal (the series stiffness of robot and tissue)."""
+    n = perceived_ctrl.path.direction(0.0)
+    forces = []
+    for dD in (0.0, step):
+        D = perceived_ctrl.distance - dD
+        target = perceived_ctrl.centre + D * n
+        sol = inverse_kinematics(robot, target, perceived_ctrl._field(perceived_ctrl.radius - D) * n, guess=eq,
+                                 frame="spatial")
+        plant = forward_in_contact(robot, sol.q_b, sphere)
+        forces.append(float(plant.tip_force @ n))
+    return (forces[1] - forces[0]) / step
+
