@@ -177,7 +177,11 @@ def cmd_scenario(args):
     from .scenario import run
 
     out = Path(args.out)
-    job, per, track = run(args.scenario, out=out)
+    try:
+        job, per, track = run(args.scenario, out=out, plant=args.plant)
+    except RuntimeError as exc:  # a stage that cannot go on says why, with no traceback
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     if per is None:
         return 1
     plot_perception(job, per, out / "perception.png")
@@ -253,6 +257,8 @@ def build_parser():
     p = sub.add_parser("scenario", help="the seed's intervention: navigation until contact, palpation, perception")
     p.add_argument("--scenario", default=str(DEFAULT_ROBOT.parent / "scenario.toml"), help="scenario file (TOML)")
     p.add_argument("--out", default="out", help="directory for the CSV log and the figures")
+    p.add_argument("--plant", choices=("gvs", "rigid-link"), default="gvs",
+                   help="the robot in the loop: the GVS model, or the Pinocchio rigid-link model")
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")

@@ -137,13 +137,16 @@ class HybridControllerUnit(Unit):
 
 
 def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
-                  start_ik) -> Master:
-    """controller -> robot (true contact) -> estimator, Gauss-Seidel with step ``design.Ts``."""
+                  start_ik, plant: str = "gvs") -> Master:
+    """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link") -> estimator, Gauss-Seidel
+    with step ``design.Ts``."""
     robot = load_robot(robot_file)
     m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
                                                                  perceived.coefficients, path, design, start_ik)))
-    m.add_component("robot", Component(ContactRobotUnit(robot_file, true_sphere, start_plant)))
+    unit = (ContactRobotUnit(robot_file, true_sphere, start_plant) if plant == "gvs"
+            else RigidLinkContactRobotUnit(robot_file, true_sphere))
+    m.add_component("robot", Component(unit))
     m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
                     {"frame": "spatial"})
     q_names = [name for name, _, _ in Q_B]
@@ -168,3 +171,69 @@ def identify_stiffness(robot, sphere, perceived_ctrl: HybridControllerUnit, eq, 
         forces.append(float(plant.tip_force @ n))
     return (forces[1] - forces[0]) / step
 
+
+
+class RigidLinkContactPlant:
+    """The Pinocchio rigid-link model (``reference/rigid_link.py``) pressing on the true sphere: a
+    robot the estimator and the controller were not built from.
+
+    The contact ``F = f_env(r_tip(F))`` is solved by quasi-Newton iterations on F whose Jacobian
+    ``I - (df/dr)(dr/dF)`` takes the tip compliance ``dr/dF`` from the GVS model (the two models
+    agree to ~1e-6 m, so it is an excellent approximation; the fixed point itself is the
+    rigid-link model's).
+    """
+
+    def __init__(self, robot, sphere: SoftSphere, links: int = 100, tol: float = 1e-10, max_iter: int = 20):
+        self.robot, self.sphere, self.links, self.tol, self.max_iter = robot, sphere, links, tol, max_iter
+        self.force = np.zeros(3)
+        self.gvs = None
+
+    def solve(self, q_b):
+        from reference import rigid_link
+
+        from .contact import sphere_force_jacobian
+        from .forward import forward
+
+        def residual(F):
+            res = rigid_link.forward(self.robot, q_b, F, frame="spatial", links=self.links)
+            if not res.converged:
+                raise StepFailure(f"rigid-link solve did not converge at F = {F}")
+            return res, F - self.sphere.force(res.tip_position)
+
+        F = self.force.copy()
+        res, g = residual(F)
+        for it in range(1, self.max_iter + 1):
+            if np.linalg.norm(g) <= self.tol:
+                self.force = F
+                return res, F, it
+            self.gvs = forward(self.robot, q_b, F, frame="spatial", guess=self.gvs)
+            drdF = np.zeros((3, 3))
+            for j in range(3):
+                e = np.zeros(3)
+                e[j] = 1e-4
+                drdF[:, j] = (forward(self.robot, q_b, F + e, frame="spatial", guess=self.gvs).tip_position
+                              - self.gvs.tip_position) / 1e-4
+            step = -np.linalg.solve(np.eye(3) - sphere_force_jacobian(self.sphere, res.tip_position) @ drdF, g)
+            for _ in range(8):  # backtracking: the contact law is stiff and one-sided
+                res_n, g_n = residual(F + step)
+                if np.linalg.norm(g_n) < np.linalg.norm(g):
+                    break
+                step *= 0.5
+            F, res, g = F + step, res_n, g_n
+        raise StepFailure(f"rigid-link contact did not converge in {self.max_iter} iterations (|g| = {np.linalg.norm(g):.3g} N)")
+
+
+class RigidLinkContactRobotUnit(ContactRobotUnit):
+    """:class:`ContactRobotUnit` with the rigid-link model as the plant."""
+
+    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100):
+        super().__init__(robot_file, sphere)
+        self.links = links
+
+    def _configure(self):
+        super()._configure()
+        self.plant = RigidLinkContactPlant(self.robot, self.sphere, self.links)
+
+    def _solve(self, x):
+        res, F, _ = self.plant.solve(np.array(x[:4]))
+        return res.tau_b.tolist() + res.tip_position.tolist() + F.tolist() + [True]

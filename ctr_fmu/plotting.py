@@ -50,8 +50,9 @@ def plot_perception(job, perception, path):
     rows = job.log.rows
     nav = np.array([r["est_tip"] for r in rows if r["stage"] == "navigation"]) * 1e3
     ax.plot(nav[:, 0], nav[:, 1], nav[:, 2], color="k", lw=2.5, label="navigation (estimated tip)")
-    inner = job.plant.backbone(120) * 1e3
-    outer = job.plant.outer_backbone(80) * 1e3
+    shape = job.estimate.equilibrium  # the estimated shape: what the robot knows of itself
+    inner = shape.backbone(120) * 1e3
+    outer = shape.outer_backbone(80) * 1e3
     ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5, label="inner tube")
     ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8, label="outer tube")
     ax.scatter([0], [0], [0], color="red", s=60, label="insertion orifice")

@@ -138,6 +138,19 @@ class Log:
                 fh.write(",".join(v if isinstance(v, str) else f"{v:.9g}" for v in vals) + "\n")
 
 
+PLANTS = ("gvs", "rigid-link")
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """What the plant reports at a step (SI): base loads, true tip and true contact force."""
+
+    tau_b: np.ndarray
+    tip_position: np.ndarray
+    tip_force: np.ndarray
+    converged: bool
+
+
 @dataclass(frozen=True)
 class Perception:
     centre: np.ndarray
@@ -150,10 +163,18 @@ class Perception:
 class Intervention:
     """The plant (the true sphere in contact) and the estimator stepped together along q_b paths."""
 
-    def __init__(self, cfg: ScenarioConfig):
+    def __init__(self, cfg: ScenarioConfig, plant: str = "gvs"):
+        if plant not in PLANTS:
+            raise InvalidInputError("plant", plant, f"one of {PLANTS}")
         self.cfg = cfg
+        self.plant_kind = plant
         self.log = Log()
-        self.plant = forward_in_contact(cfg.robot, cfg.start_q_b, cfg.sphere)
+        self._rigid = None
+        if plant == "rigid-link":
+            from .hybrid import RigidLinkContactPlant
+
+            self._rigid = RigidLinkContactPlant(cfg.robot, cfg.sphere)
+        self.plant = self._plant(cfg.start_q_b, None)
         self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None)
         self.estimate = self.tracker.step(cfg.start_q_b, self.plant.tau_b)
         self.q_b = cfg.start_q_b.copy()
@@ -163,15 +184,22 @@ class Intervention:
         q0 = self.q_b.copy()
         for k in range(1, steps + 1):
             q = q0 + (q_target - q0) * k / steps
-            self.plant = forward_in_contact(self.cfg.robot, q, self.cfg.sphere, guess=self.plant)
+            self.plant = self._plant(q, self.plant)
             if not self.plant.converged:
-                raise RuntimeError(f"{stage}: plant did not converge at q_b = {q}: {self.plant.message}")
+                raise RuntimeError(f"{stage}: plant did not converge at q_b = {q}")
             self.estimate = self.tracker.step(q, self.plant.tau_b)
             self.q_b = q
             self.log.add(stage, q, self.plant, self.estimate)
             if stop_on_contact and np.linalg.norm(self.estimate.tip_force) > self.cfg.contact_threshold:
                 return True
         return False
+
+    def _plant(self, q_b, guess):
+        """The true robot at ``q_b`` against the true sphere: base loads, tip, contact force."""
+        if self._rigid is None:
+            return forward_in_contact(self.cfg.robot, q_b, self.cfg.sphere, guess=guess)
+        res, F, _ = self._rigid.solve(np.asarray(q_b))
+        return PlantState(tau_b=res.tau_b, tip_position=res.tip_position, tip_force=F, converged=res.converged)
 
     def ik(self, target):
         eq = forward(self.cfg.robot, self.q_b, np.zeros(3), frame="spatial")
@@ -239,13 +267,15 @@ def hybrid_control(job, per: Perception) -> Tracking:
                                  design_force_loop(1.0, cfg.control_step), job.plant)
     n0 = path.direction(0.0)
     D = probe.distance
-    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe._field(per.radius - D) * n0, guess=job.plant,
-                               frame="spatial")
+    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe._field(per.radius - D) * n0,
+                               guess=job.estimate.equilibrium, frame="spatial")
     if not start.converged:
         raise RuntimeError(f"the start of the path is not reachable: {start.message}")
-    design = design_force_loop(identify_stiffness(cfg.robot, cfg.sphere, probe, start), cfg.control_step)
-    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere, guess=job.plant)
-    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start)
+    # the loop is designed on the model (the robot's knowledge), with the perceived sphere
+    perceived = SoftSphere(centre=tuple(per.centre), radius=per.radius, coefficients=tuple(per.coefficients[1:]))
+    design = design_force_loop(identify_stiffness(cfg.robot, perceived, probe, start), cfg.control_step)
+    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere)
+    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind)
     res = master.run(0.0, cfg.duration)
     if not res.completed:
         raise RuntimeError(f"hybrid control stopped: {res.faults}")
@@ -260,11 +290,13 @@ def hybrid_control(job, per: Perception) -> Tracking:
                     rmse_force=float(np.sqrt(np.mean((fn[k0:] - cfg.desired_force) ** 2))))
 
 
-def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True):
+def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, plant: str = "gvs"):
     """Run navigation, perception and (``control``) hybrid control; return
     ``(Intervention, Perception or None, Tracking or None)``."""
     cfg = load_scenario(path)
-    job = Intervention(cfg)
+    job = Intervention(cfg, plant)
+    progress(f"plant: {'GVS model' if plant == 'gvs' else 'Pinocchio rigid-link model (reference/rigid_link.py)'}"
+             " in contact with the true sphere; estimator and controller: GVS model")
     progress(f"[1/3] navigation through {len(cfg.waypoints)} way-points ...")
     touched = job.navigate()
     if not touched:
