@@ -208,10 +208,6 @@ def _sizes(name, values, lowest) -> tuple:
 # Report and plot
 # --------------------------------------------------------------------------------------------------
 
-def _fmt(v) -> str:
-    return "    n/a" if v is None else f"{v:9.2e}"
-
-
 def _case_table(result) -> list:
     top, n = max(result["basis_orders"]), max(result["links"])
     head = (f"{'case':<30}|{'GVS(' + str(top) + ') - Cosserat':^30}|{'RL(' + str(n) + ') - Cosserat':^30}|"
