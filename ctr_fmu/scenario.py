@@ -24,6 +24,7 @@ import numpy as np
 from .contact import forward_in_contact
 from .description import load_robot, tomllib
 from .environment import SoftSphere
+from .equilibrium import Equilibrium
 from .errors import InvalidInputError, check_finite
 from .estimation import EstimatorTracker
 from .forward import forward
@@ -274,7 +275,10 @@ def hybrid_control(job, per: Perception) -> Tracking:
     # the loop is designed on the model (the robot's knowledge), with the perceived sphere
     perceived = SoftSphere(centre=tuple(per.centre), radius=per.radius, coefficients=tuple(per.coefficients[1:]))
     design = design_force_loop(identify_stiffness(cfg.robot, perceived, probe, start), cfg.control_step)
-    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere)
+    # start from the palpation's last contact state: from the free state the contact solve can
+    # land on another, deeper equilibrium of the stiff sphere
+    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere,
+                                guess=job.plant if isinstance(job.plant, Equilibrium) else job.estimate.equilibrium)
     master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind)
     res = master.run(0.0, cfg.duration)
     if not res.completed:
