@@ -362,12 +362,14 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
     mu = 1e-6
     radius = INITIAL_FORCE_STEP
     A_shape = [None]  # the current shape Jacobian, shared with restore()
+    tight_here = False  # whether the current point was projected with the tight tolerance
     for it in range(1, max_iter + 1):
         if time.perf_counter() - t0 > max_time:
             return q_s, F, A, False, float(np.linalg.norm(m)), it - 1, f"time limit of {max_time:g} s reached"
         if A is None:
             A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
             exact = True
+            tight_here = False
         A_shape[0] = A[4:]
         try:
             lu = scipy.linalg.lu_factor(A[4:], check_finite=True)
@@ -399,11 +401,24 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
                 break
             mu *= 10.0
             radius *= 0.5
+        if not accepted and exact and not tight_here:
+            # the current point may sit only loosely on the manifold (it came from a loose
+            # projection): its misfit is then biased low; project it tightly and try again
+            q_r, ev_r, phi_r = restore(q_s, F, lu, RESTORE_TOL * tol)
+            if ev_r is None or not np.isfinite(phi_r):
+                return q_s, F, A, False, float(np.linalg.norm(m)), it, "tight projection onto the equilibria failed"
+            q_s, ev, phi = q_r, ev_r, phi_r
+            m = meas(ev.R[:4])
+            B = model.force_jacobian(ev)
+            tight_here = True
+            continue
         if not accepted:
             if exact:
                 # at the optimum the misfit only moves by round-off: accept a tiny remaining
-                # Gauss-Newton correction, fail otherwise
-                if shape_ok and np.linalg.norm(dF_gn) <= 1e3 * STEP_TOL * (1.0 + np.linalg.norm(F)):
+                # Gauss-Newton correction, or one whose predicted gain is below round-off; fail otherwise
+                gain = float(m0 @ m0 - np.sum((m0 + G @ dF_gn) ** 2)) if phi < np.inf else np.inf
+                tiny = np.linalg.norm(dF_gn) <= 1e3 * STEP_TOL * (1.0 + np.linalg.norm(F))
+                if shape_ok and (tiny or gain <= 1e-9 * phi + 1e-24):
                     return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged (misfit at round-off)"
                 return q_s, F, A, False, float(np.linalg.norm(m)), it, "no descent with the exact Jacobian"
             A = None  # refresh, then either converge (tiny Gauss-Newton step) or descend exactly
@@ -417,6 +432,7 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
         exact = False
         stalled = phi - phi_n <= 1e-12 * phi  # the misfit no longer moves beyond round-off
         q_s, F, ev, phi, B = q_n, F + dF, ev_n, phi_n, B_n
+        tight_here = near
         m = meas(ev.R[:4])
         mu = max(mu / 10.0, 1e-12)
         radius = min(2.0 * radius, MAX_FORCE_STEP)

@@ -50,7 +50,8 @@ class PathSpec:
 
 
 def contact_robot_table(robot_file: str) -> VariableTable:
-    """The plant in contact: q_b in; base loads, tip and true contact force out."""
+    """The plant in contact: q_b in; base-load readings (true loads plus sensor noise), tip and true
+    contact force out."""
     params = (Variable("robot_file", "String", "parameter", str(robot_file), "", "robot description (TOML)"),)
     outputs = _signals(TAU_B, "output") + _signals(TIP_POSITION, "output") + tuple(
         Variable(f"contact_force_{c}_N", "Real", "output", None, "N", f"true contact force, spatial {c}") for c in "xyz")
@@ -61,10 +62,16 @@ def contact_robot_table(robot_file: str) -> VariableTable:
 class ContactRobotUnit(Unit):
     """The robot pressing on the true sphere, the contact resolved inside the step."""
 
-    def __init__(self, robot_file, sphere: SoftSphere, start=None):
+    def __init__(self, robot_file, sphere: SoftSphere, start=None, reading_std=None, seed: int = 0):
         super().__init__(contact_robot_table(str(robot_file)))
         self.sphere = sphere
         self.start = start
+        self.reading_std = np.zeros(4) if reading_std is None else np.asarray(reading_std, dtype=float)
+        self.rng = np.random.default_rng(seed)
+
+    def _readings(self, tau_b):
+        """The base-load sensors: the true loads plus Gaussian noise of ``reading_std``."""
+        return (np.asarray(tau_b) + self.rng.normal(size=4) * self.reading_std).tolist()
 
     def _configure(self):
         self.robot = load_robot(self.parameter("robot_file"))
@@ -75,7 +82,7 @@ class ContactRobotUnit(Unit):
         if not eq.converged:
             raise StepFailure(f"contact solve did not converge: {eq.message}", eq.residual_norm)
         self.last = eq
-        return eq.tau_b.tolist() + eq.tip_position.tolist() + eq.tip_force.tolist() + [True]
+        return self._readings(eq.tau_b) + eq.tip_position.tolist() + eq.tip_force.tolist() + [True]
 
 
 def controller_table() -> VariableTable:
@@ -137,15 +144,15 @@ class HybridControllerUnit(Unit):
 
 
 def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
-                  start_ik, plant: str = "gvs") -> Master:
+                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0) -> Master:
     """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link") -> estimator, Gauss-Seidel
     with step ``design.Ts``."""
     robot = load_robot(robot_file)
     m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
                                                                  perceived.coefficients, path, design, start_ik)))
-    unit = (ContactRobotUnit(robot_file, true_sphere, start_plant) if plant == "gvs"
-            else RigidLinkContactRobotUnit(robot_file, true_sphere))
+    unit = (ContactRobotUnit(robot_file, true_sphere, start_plant, reading_std, seed) if plant == "gvs"
+            else RigidLinkContactRobotUnit(robot_file, true_sphere, reading_std=reading_std, seed=seed))
     m.add_component("robot", Component(unit))
     m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
                     {"frame": "spatial"})
@@ -226,8 +233,8 @@ class RigidLinkContactPlant:
 class RigidLinkContactRobotUnit(ContactRobotUnit):
     """:class:`ContactRobotUnit` with the rigid-link model as the plant."""
 
-    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100):
-        super().__init__(robot_file, sphere)
+    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100, reading_std=None, seed: int = 0):
+        super().__init__(robot_file, sphere, reading_std=reading_std, seed=seed)
         self.links = links
 
     def _configure(self):
@@ -236,4 +243,4 @@ class RigidLinkContactRobotUnit(ContactRobotUnit):
 
     def _solve(self, x):
         res, F, _ = self.plant.solve(np.array(x[:4]))
-        return res.tau_b.tolist() + res.tip_position.tolist() + F.tolist() + [True]
+        return self._readings(res.tau_b) + res.tip_position.tolist() + F.tolist() + [True]

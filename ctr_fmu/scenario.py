@@ -31,6 +31,7 @@ from .forward import forward
 from .inverse import inverse_kinematics
 from .perception import fit_force_field, intersect_radial_lines
 from .robot import Robot
+from .study import reading_std
 
 MODELS = Path(__file__).resolve().parents[1] / "models"
 
@@ -47,6 +48,8 @@ class ScenarioConfig:
     waypoints: np.ndarray  # (k, 3) m
     steps_per_segment: int
     contact_threshold: float  # N
+    reading_std: np.ndarray  # (4,) N, N, N m, N m: noise of the base-load readings
+    noise_seed: int
     method: str
     palpation_depth: float  # m
     palpation_offsets: np.ndarray  # (k, 2) m, tangential
@@ -102,6 +105,9 @@ def load_scenario(path) -> ScenarioConfig:
         waypoints=_vectors(nav, "waypoints_mm", "navigation", 3, 1e-3),
         steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
+        reading_std=reading_std(check_finite("navigation.reading_noise_n", nav.get("reading_noise_n", 0.0)),
+                                check_finite("navigation.lever_arm_mm", nav.get("lever_arm_mm", 10.0)) * 1e-3),
+        noise_seed=_int(nav, "noise_seed", "navigation", 0) if "noise_seed" in nav else 0,
         method=method,
         palpation_depth=check_finite("perception.palpation_depth_mm", per.get("palpation_depth_mm")) * 1e-3,
         palpation_offsets=_vectors(per, "palpation_offsets_mm", "perception", 2, 1e-3),
@@ -175,9 +181,10 @@ class Intervention:
             from .hybrid import RigidLinkContactPlant
 
             self._rigid = RigidLinkContactPlant(cfg.robot, cfg.sphere)
+        self.rng = np.random.default_rng(cfg.noise_seed)
         self.plant = self._plant(cfg.start_q_b, None)
         self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None)
-        self.estimate = self.tracker.step(cfg.start_q_b, self.plant.tau_b)
+        self.estimate = self.tracker.step(cfg.start_q_b, self.reading())
         self.q_b = cfg.start_q_b.copy()
 
     def move_to(self, q_target, steps, stage, stop_on_contact=False):
@@ -188,12 +195,16 @@ class Intervention:
             self.plant = self._plant(q, self.plant)
             if not self.plant.converged:
                 raise RuntimeError(f"{stage}: plant did not converge at q_b = {q}")
-            self.estimate = self.tracker.step(q, self.plant.tau_b)
+            self.estimate = self.tracker.step(q, self.reading())
             self.q_b = q
             self.log.add(stage, q, self.plant, self.estimate)
             if stop_on_contact and np.linalg.norm(self.estimate.tip_force) > self.cfg.contact_threshold:
                 return True
         return False
+
+    def reading(self):
+        """The base loads the actuators measure: the plant's, plus the readings' noise."""
+        return self.plant.tau_b + self.rng.normal(size=4) * self.cfg.reading_std
 
     def _plant(self, q_b, guess):
         """The true robot at ``q_b`` against the true sphere: base loads, tip, contact force."""
@@ -279,7 +290,8 @@ def hybrid_control(job, per: Perception) -> Tracking:
     # land on another, deeper equilibrium of the stiff sphere
     plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere,
                                 guess=job.plant if isinstance(job.plant, Equilibrium) else job.estimate.equilibrium)
-    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind)
+    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind,
+                           reading_std=cfg.reading_std, seed=cfg.noise_seed + 1)
     res = master.run(0.0, cfg.duration)
     if not res.completed:
         raise RuntimeError(f"hybrid control stopped: {res.faults}")

@@ -70,3 +70,19 @@ def test_bad_scenario_fields(tmp_path):
     bad.write_text(text.replace('robot = "table1.toml"', f'robot = "{MODELS / "table1.toml"}"'))
     with pytest.raises(InvalidInputError, match="steps_per_segment"):
         load_scenario(bad)
+
+
+def test_hybrid_control_with_noisy_readings_holds_the_force(full):
+    """With 0.01 N of reading noise (1e-4 N m on the torques) the force loop keeps the tip on the
+    path within a few hundredths of a millimetre and the normal force within a few mN."""
+    import dataclasses
+
+    from ctr_fmu.scenario import hybrid_control
+    from ctr_fmu.study import reading_std
+
+    job, per, _ = full
+    job.cfg = dataclasses.replace(job.cfg, reading_std=reading_std(0.01, 0.01))
+    track = hybrid_control(job, per)
+    assert track.result.completed and not track.result.faults
+    assert track.rmse_position.max() < 1e-4 and track.rmse_force < 0.01
+    assert track.rmse_force > 1e-4  # the noise really reaches the loop
