@@ -178,7 +178,7 @@ def cmd_scenario(args):
 
     out = Path(args.out)
     try:
-        job, per, track = run(args.scenario, out=out, plant=args.plant)
+        job, per, track = run(args.scenario, out=out, plant=args.plant, fmu=args.fmu)
     except RuntimeError as exc:  # a stage that cannot go on says why, with no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -259,6 +259,7 @@ def build_parser():
     p.add_argument("--out", default="out", help="directory for the CSV log and the figures")
     p.add_argument("--plant", choices=("gvs", "rigid-link"), default="gvs",
                    help="the robot in the loop: the GVS model, or the Pinocchio rigid-link model")
+    p.add_argument("--fmu", action="store_true", help="run the estimator of the control loop as a built FMI 2.0 FMU")
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")

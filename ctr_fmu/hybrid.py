@@ -144,9 +144,10 @@ class HybridControllerUnit(Unit):
 
 
 def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
-                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0) -> Master:
+                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0, estimator_fmu=None) -> Master:
     """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link") -> estimator, Gauss-Seidel
-    with step ``design.Ts``."""
+    with step ``design.Ts``. ``estimator_fmu``: the path of a built ``CtrEstimator.fmu`` to use
+    instead of the in-process estimator component."""
     robot = load_robot(robot_file)
     m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
@@ -154,8 +155,11 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
     unit = (ContactRobotUnit(robot_file, true_sphere, start_plant, reading_std, seed) if plant == "gvs"
             else RigidLinkContactRobotUnit(robot_file, true_sphere, reading_std=reading_std, seed=seed))
     m.add_component("robot", Component(unit))
-    m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
-                    {"frame": "spatial"})
+    if estimator_fmu is None:
+        m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
+                        {"frame": "spatial"})
+    else:
+        m.add_fmu("estimator", estimator_fmu, {"frame": "spatial", "method": "lm"})
     q_names = [name for name, _, _ in Q_B]
     m.connect("controller", "robot", q_names)
     m.connect("controller", "estimator", q_names)

@@ -16,6 +16,7 @@ in unit-suffixed keys.
 
 from __future__ import annotations
 
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -265,8 +266,11 @@ class Tracking:
     rmse_force: float  # N
 
 
-def hybrid_control(job, per: Perception) -> Tracking:
-    """Stage 3 (seed IV-C): the hybrid controller closed around the co-simulated robot (master)."""
+def hybrid_control(job, per: Perception, fmu: bool = False) -> Tracking:
+    """Stage 3 (seed IV-C): the hybrid controller closed around the co-simulated robot (master).
+
+    ``fmu``: build the estimator as an FMI 2.0 FMU and run it in the loop (else the in-process
+    component, which computes the same numbers)."""
     from .contact import forward_in_contact
     from .force_control import design_force_loop
     from .hybrid import HybridControllerUnit, PathSpec, hybrid_master, identify_stiffness
@@ -290,9 +294,15 @@ def hybrid_control(job, per: Perception) -> Tracking:
     # land on another, deeper equilibrium of the stiff sphere
     plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere,
                                 guess=job.plant if isinstance(job.plant, Equilibrium) else job.estimate.equilibrium)
-    master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind,
-                           reading_std=cfg.reading_std, seed=cfg.noise_seed + 1)
-    res = master.run(0.0, cfg.duration)
+    with tempfile.TemporaryDirectory(prefix="ctr_fmu_scenario_") as tmp:
+        estimator_fmu = None
+        if fmu:
+            from .cosim.fmu import build_fmu
+
+            estimator_fmu = build_fmu("estimator", cfg.robot_file, tmp, shape_samples=2)
+        master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind,
+                               reading_std=cfg.reading_std, seed=cfg.noise_seed + 1, estimator_fmu=estimator_fmu)
+        res = master.run(0.0, cfg.duration)
     if not res.completed:
         raise RuntimeError(f"hybrid control stopped: {res.faults}")
     tip = np.stack([res[f"robot.tip_{c}_m"] for c in "xyz"], axis=1)
@@ -306,7 +316,8 @@ def hybrid_control(job, per: Perception) -> Tracking:
                     rmse_force=float(np.sqrt(np.mean((fn[k0:] - cfg.desired_force) ** 2))))
 
 
-def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, plant: str = "gvs"):
+def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, plant: str = "gvs",
+        fmu: bool = False):
     """Run navigation, perception and (``control``) hybrid control; return
     ``(Intervention, Perception or None, Tracking or None)``."""
     cfg = load_scenario(path)
@@ -332,8 +343,8 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, p
     track = None
     if control:
         progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
-                 "through the co-simulation master ...")
-        track = hybrid_control(job, per)
+                 f"through the co-simulation master (estimator: {'FMU' if fmu else 'Python component'}) ...")
+        track = hybrid_control(job, per, fmu=fmu)
         for line in track.design.summary().splitlines():
             progress("      " + line)
         r = track.rmse_position * 1e3

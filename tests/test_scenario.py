@@ -86,3 +86,17 @@ def test_hybrid_control_with_noisy_readings_holds_the_force(full):
     assert track.result.completed and not track.result.faults
     assert track.rmse_position.max() < 1e-4 and track.rmse_force < 0.01
     assert track.rmse_force > 1e-4  # the noise really reaches the loop
+
+
+def test_hybrid_control_with_the_estimator_fmu_equals_the_component(full):
+    """--fmu: the loop closed through a built FMI 2.0 estimator FMU gives the same signals."""
+    import dataclasses
+
+    from ctr_fmu.scenario import hybrid_control
+
+    job, per, _ = full
+    job.cfg = dataclasses.replace(job.cfg, reading_std=np.zeros(4))
+    component = hybrid_control(job, per)
+    fmu = hybrid_control(job, per, fmu=True)
+    for name in ("controller.D1_m", "controller.a2_rad", "estimator.tip_force_y_N", "robot.tau_D1_N"):
+        assert np.array_equal(component.result[name], fmu.result[name]), name
