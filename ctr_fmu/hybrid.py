@@ -105,7 +105,8 @@ class HybridControllerUnit(Unit):
         self.path, self.design, self.start_eq = path, design, start_eq
         self.distance = self.radius - self._depth_for(path.force)
 
-    def _field(self, s):
+    def field_magnitude(self, s):
+        """The perceived field P(s) (eq. 19), N, zero outside the sphere."""
         return float(np.polynomial.polynomial.polyval(s, self.coefficients)) if s > 0 else 0.0
 
     def _depth_for(self, force):
@@ -113,7 +114,7 @@ class HybridControllerUnit(Unit):
         lo, hi = 0.0, self.radius
         for _ in range(80):
             mid = 0.5 * (lo + hi)
-            lo, hi = (mid, hi) if self._field(mid) < force else (lo, mid)
+            lo, hi = (mid, hi) if self.field_magnitude(mid) < force else (lo, mid)
         return 0.5 * (lo + hi)
 
     def _configure(self):
@@ -135,7 +136,7 @@ class HybridControllerUnit(Unit):
         self.first = False
         D = self.distance - delta
         target = self.centre + D * n
-        model_force = self._field(self.radius - D) * n  # what the perceived field pushes back with
+        model_force = self.field_magnitude(self.radius - D) * n  # what the perceived field pushes back with
         sol = inverse_kinematics(self.robot, target, model_force, guess=self.eq, frame="spatial")
         if not sol.converged:
             raise StepFailure(f"constrained inverse kinematics failed: {sol.message}")
@@ -176,7 +177,7 @@ def identify_stiffness(robot, sphere, perceived_ctrl: HybridControllerUnit, eq, 
     for dD in (0.0, step):
         D = perceived_ctrl.distance - dD
         target = perceived_ctrl.centre + D * n
-        sol = inverse_kinematics(robot, target, perceived_ctrl._field(perceived_ctrl.radius - D) * n, guess=eq,
+        sol = inverse_kinematics(robot, target, perceived_ctrl.field_magnitude(perceived_ctrl.radius - D) * n, guess=eq,
                                  frame="spatial")
         plant = forward_in_contact(robot, sol.q_b, sphere)
         forces.append(float(plant.tip_force @ n))

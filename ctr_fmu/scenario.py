@@ -283,7 +283,7 @@ def hybrid_control(job, per: Perception, fmu: bool = False) -> Tracking:
                                  design_force_loop(1.0, cfg.control_step), job.plant)
     n0 = path.direction(0.0)
     D = probe.distance
-    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe._field(per.radius - D) * n0,
+    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe.field_magnitude(per.radius - D) * n0,
                                guess=job.estimate.equilibrium, frame="spatial")
     if not start.converged:
         raise RuntimeError(f"the start of the path is not reachable: {start.message}")
