@@ -201,10 +201,15 @@ def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50) -> Path:
             "# the FMU's model code runs in the host's Python and needs these (the versions it was built with)\n"
             + "".join(f"{name}=={metadata.version(name)}\n" for name in RUNTIME_REQUIREMENTS))
         model = MODELS[unit]
-        (stage / f"{model}.py").write_text(_SCRIPT.format(unit=unit, package=package, base=_SLAVES[unit].__name__,
-                                                          model=model, robot=robot_file.name, samples=int(shape_samples)))
+        text = _SCRIPT.format(unit=unit, package=package, base=_SLAVES[unit].__name__, model=model,
+                              robot=robot_file.name, samples=int(shape_samples))
+        # the script's module name must differ between builds: a host keeps one module per name, so
+        # two FMUs of the same unit with other parameters would otherwise share the first one's class
+        digest = hashlib.sha256((text + package).encode() + robot_file.read_bytes()).hexdigest()[:8]
+        script = f"{model.lower()}_{digest}"
+        (stage / f"{script}.py").write_text(text)
         done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), package, unit, robot_file.name,
-                               str(int(shape_samples)), str(dest.resolve())], capture_output=True, text=True)
+                               str(int(shape_samples)), str(dest.resolve()), script], capture_output=True, text=True)
         if done.returncode != 0:
             raise RuntimeError(f"building the {unit} FMU failed:\n{done.stdout}{done.stderr}")
         fmu = dest / f"{model}.fmu"
@@ -228,15 +233,14 @@ def _add_numba_cache(fmu: Path, stage: Path, package: str) -> None:
             z.write(path, arcname=f"resources/{path.relative_to(stage).as_posix()}")
 
 
-def build_staged(stage: str, package: str, unit: str, robot: str, shape_samples: str, dest: str) -> None:
+def build_staged(stage: str, package: str, unit: str, robot: str, shape_samples: str, dest: str, script: str) -> None:
     """Child-process half of :func:`build_fmu`, run from the staged copy: fill its numba cache,
     then let pythonfmu write the FMU."""
     from pythonfmu import FmuBuilder
 
     stage_dir = Path(stage)
     warm_up(unit, stage_dir / robot, int(shape_samples))
-    model = MODELS[unit]
-    FmuBuilder.build_FMU(stage_dir / f"{model}.py", dest=dest,
+    FmuBuilder.build_FMU(stage_dir / f"{script}.py", dest=dest,
                          project_files=[stage_dir / package, stage_dir / robot, stage_dir / "requirements.txt"])
 
 
