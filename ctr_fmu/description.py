@@ -114,14 +114,18 @@ def robot_from_dict(data: dict, name: str = "ctr") -> Robot:
     )
 
 
-def load_robot(path) -> Robot:
-    """Read a robot description file (TOML, unit-suffixed keys) and validate every field."""
+def read_toml(path, what: str = "robot file") -> dict:
+    """The parsed contents of a TOML file, or an error naming ``what`` and the problem."""
     path = Path(path)
     try:
         with path.open("rb") as fh:
-            data = tomllib.load(fh)
+            return tomllib.load(fh)
     except FileNotFoundError:
-        raise InvalidInputError("robot file", str(path), "an existing TOML file") from None
+        raise InvalidInputError(what, str(path), "an existing TOML file") from None
     except tomllib.TOMLDecodeError as exc:
-        raise InvalidInputError("robot file", str(path), f"valid TOML ({exc})") from None
-    return robot_from_dict(data, name=path.stem)
+        raise InvalidInputError(what, str(path), f"valid TOML ({exc})") from None
+
+
+def load_robot(path) -> Robot:
+    """Read a robot description file (TOML, unit-suffixed keys) and validate every field."""
+    return robot_from_dict(read_toml(path), name=Path(path).stem)

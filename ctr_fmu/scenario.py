@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .contact import forward_in_contact
-from .description import load_robot, tomllib
+from .description import load_robot, read_toml
 from .environment import SoftSphere
 from .equilibrium import Equilibrium
 from .errors import InvalidInputError, check_finite
@@ -81,11 +81,7 @@ def _int(table, key, where, lo):
 def load_scenario(path) -> ScenarioConfig:
     """Read and validate an intervention scenario file."""
     path = Path(path)
-    try:
-        with path.open("rb") as fh:
-            data = tomllib.load(fh)
-    except FileNotFoundError:
-        raise InvalidInputError("scenario file", str(path), "an existing TOML file") from None
+    data = read_toml(path, "scenario file")
     sp, nav, per = data.get("sphere", {}), data.get("navigation", {}), data.get("perception", {})
     ctl = data.get("control", {})
     axes = np.radians(np.asarray(ctl.get("ellipse_semi_axes_deg", [np.nan, np.nan]), float))

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..description import tomllib
+from ..description import read_toml
 from ..environment import SoftSphere
 from ..errors import InvalidInputError, check_finite
 from .components import Component, EnvironmentUnit, EstimatorUnit, RobotUnit
@@ -71,8 +71,7 @@ def _choice(table: dict, key: str, options, default):
 def load_scenario(path) -> Scenario:
     """Read a scenario file (unit-suffixed keys, see ``models/scenario-palpate.toml``)."""
     path = Path(path)
-    with path.open("rb") as f:
-        data = tomllib.load(f)
+    data = read_toml(path, "scenario file")
     extra = sorted(set(data) - _TOP_KEYS)
     if extra:
         raise InvalidInputError(f"scenario.{extra[0]}", "(unknown key)", f"one of {sorted(_TOP_KEYS)}")
@@ -165,7 +164,7 @@ def _reported(command):
     def run(args) -> int:
         try:
             return command(args)
-        except (OSError, tomllib.TOMLDecodeError, RuntimeError) as exc:
+        except (OSError, RuntimeError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
 
