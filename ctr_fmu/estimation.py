@@ -160,12 +160,22 @@ def _reading_rows(method, sigma):
     return np.array([[-1.0, -1.0, 0, 0], [0, 0, 1.0, 0], [0, 0, 0, 1.0]]) / np.array([[sum_sigma], [sigma[2]], [sigma[3]]])
 
 
+def _linearise(solve_shape_rows, A, B, R, P):
+    """The constrained Gauss-Newton linearisation (module docstring): with the shape rows held,
+    ``dq = u + V dF`` with ``u = -A_s^{-1} R_s``, ``V = -A_s^{-1} B_s``; the scaled readings then
+    change by ``P A_b u + G dF`` with ``G = P (B_b + A_b V)``. ``solve_shape_rows(X)`` returns
+    ``A_s^{-1} X``. Returns ``(u, V, G, P A_b u)``."""
+    rhs = solve_shape_rows(np.column_stack([R[4:], B[4:]]))
+    u, V = -rhs[:, 0], -rhs[:, 1:]
+    return u, V, P @ (B[:4] + A[:4] @ V), P @ (A[:4] @ u)
+
+
 def _sensitivity(model: StaticModel, q, F, method, sigma) -> np.ndarray:
-    """``G = P (B_b + A_b V)``, ``V = -A_s^{-1} B_s`` at (q, F): readings' response to F along equilibria."""
+    """``G`` at (q, F): the scaled readings' response to F along equilibria, from the exact Jacobian."""
     A = model.jacobian(q, F, model.shape_cols)
-    B = model.force_jacobian(model.evaluate(q, F))
-    V = -np.linalg.solve(A[4:], B[4:])
-    return _reading_rows(method, sigma) @ (B[:4] + A[:4] @ V)
+    ev = model.evaluate(q, F)
+    return _linearise(lambda X: np.linalg.solve(A[4:], X), A, model.force_jacobian(ev), ev.R,
+                      _reading_rows(method, sigma))[2]
 
 
 def _start(robot, q_b, guess, model, method):
@@ -302,12 +312,10 @@ def _track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_IT
     for it in range(1, max_iter + 1):
         m = meas(ev.R[:4])
         try:
-            rhs = np.linalg.solve(A[4:], np.column_stack([ev.R[4:], B[4:]]))
+            u, V, G, Pu = _linearise(lambda X: np.linalg.solve(A[4:], X), A, B, ev.R, P)
         except np.linalg.LinAlgError:
             return None
-        u, V = -rhs[:, 0], -rhs[:, 1:]
-        G = P @ (B[:4] + A[:4] @ V)
-        dF = np.linalg.lstsq(G, -(m + P @ (A[:4] @ u)), rcond=None)[0]
+        dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
         dq = u + V @ dF
         if shape <= tol and np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
             return q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged"
@@ -375,10 +383,8 @@ def _solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time):
             lu = scipy.linalg.lu_factor(A[4:], check_finite=True)
         except (ValueError, np.linalg.LinAlgError):
             return q_s, F, A, False, float(np.linalg.norm(m)), it, "singular or non-finite shape Jacobian"
-        rhs = scipy.linalg.lu_solve(lu, np.column_stack([ev.R[4:], B[4:]]))
-        u, V = -rhs[:, 0], -rhs[:, 1:]
-        G = P @ (B[:4] + A[:4] @ V)
-        m0 = m + P @ (A[:4] @ u)
+        u, V, G, Pu = _linearise(lambda X: scipy.linalg.lu_solve(lu, X), A, B, ev.R, P)
+        m0 = m + Pu
         H = G.T @ G
         g = G.T @ m0
         shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
