@@ -14,6 +14,7 @@ reached is reported with the closest point found.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 
 import numpy as np
@@ -31,14 +32,8 @@ POSITION_TOL = 1e-9  # m
 
 def feasible_box(robot: Robot, q_b: np.ndarray, step: np.ndarray, margin: float) -> np.ndarray:
     """Largest ``t`` in [0, 1] such that ``q_b + t step`` keeps every section ``margin`` long."""
-    L1, L2 = robot.outer.length, robot.inner.length
-
-    def g(q):  # constraints g(q) >= 0 (linear in q)
-        D1, D2 = q[0], q[1]
-        return np.array([D1 - margin, (D2 - D1) - margin, (L1 - D1) - margin, (L2 - D2) - (L1 - D1) - margin])
-
-    g0 = g(q_b)
-    dg = g(q_b + step) - g0
+    g0 = section_lengths(robot, q_b) - margin  # constraints g(q) >= 0, linear in q
+    dg = section_lengths(robot, q_b + step) - margin - g0
     t = 1.0
     for a, b in zip(g0, dg):
         if b < 0:
@@ -48,46 +43,61 @@ def feasible_box(robot: Robot, q_b: np.ndarray, step: np.ndarray, margin: float)
 
 def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0), *, guess=None,
                        frame: str = "local", variant: str = "energy", gravity=None, tol: float = POSITION_TOL,
-                       max_iter: int = 60, margin: float = SECTION_MARGIN) -> Equilibrium:
+                       max_iter: int = 60, margin: float = SECTION_MARGIN, max_time: float = 60.0) -> Equilibrium:
     """Base kinematics and shape that put the tip at ``target_position`` (m, spatial frame).
 
     ``guess``: the current :class:`Equilibrium` (the motion is the smallest from it) or base
     kinematics ``q_b``; default a mid-range insertion. ``converged`` is True when the tip is within
     ``tol`` of the target; otherwise the result is the closest reachable point found and its
-    ``message`` says how far the target is.
+    ``message`` says how far the target is. Iterations are bounded by ``max_iter`` and wall time by
+    ``max_time`` (s, checked between iterations and handed to every forward solve).
     """
+    t0 = time.perf_counter()
     target = check_vector("target_position", target_position, 3)
     force = check_vector("tip_force", tip_force, 3)
+    grav = np.zeros(3) if gravity is None else check_vector("gravity", gravity, 3)
     if isinstance(guess, Equilibrium):
-        eq = guess if (guess.frame == frame and np.allclose(guess.tip_force, force)) else None
-        q_b = guess.q_b.copy()
+        if guess.robot != robot:
+            raise InvalidInputError("guess", "(an Equilibrium of another robot)", "a state of the same robot and discretisation")
+        q_b = validate_q_b(robot, guess.q_b, name="guess.q_b")
+        same_load = (guess.frame == frame and guess.variant == variant and np.array_equal(guess.gravity, grav)
+                     and np.allclose(guess.tip_force, force))
+        eq = guess if guess.converged and same_load else None
     elif guess is None:
         q_b = np.array([*robot.nominal_d, 0.0, 0.0])
         eq = None
     else:
         q_b = validate_q_b(robot, guess, name="guess")
         eq = None
-    if np.any(_margins(robot, q_b) < margin * (1.0 - 1e-9)):
+    if np.any(section_lengths(robot, q_b) < margin * (1.0 - 1e-9)):
         raise InvalidInputError("guess", q_b.tolist(), f"base kinematics with every section at least {margin:g} m long")
     kw = dict(frame=frame, variant=variant, gravity=gravity)
+
+    def left():
+        return max(max_time - (time.perf_counter() - t0), 1e-3)
+
     if eq is None:
-        eq = forward(robot, q_b, force, **kw)
+        eq = forward(robot, q_b, force, max_time=left(), **kw)
     if not eq.converged:
         return replace(eq, converged=False, message=f"forward solve failed at the start: {eq.message}")
     scale = np.array([1.0, 1.0, ROTATION_LENGTH, ROTATION_LENGTH])
     lam = 1e-6
     err = target - eq.tip_position
     iterations = 0
+    timed_out = False
     for iterations in range(1, max_iter + 1):
         if np.linalg.norm(err) <= tol:
             return replace(eq, converged=True, message=f"target reached within {np.linalg.norm(err):.1e} m",
                            iterations=iterations - 1)
+        if time.perf_counter() - t0 > max_time:
+            timed_out = True
+            break
         J = tip_position_jacobian(eq) * (1.0 / scale)  # columns in scaled base coordinates
         accepted = False
         for _ in range(10):
             step = _constrained_step(robot, eq.q_b, J, err, lam, scale, margin)
             t = feasible_box(robot, eq.q_b, step, margin)
-            trial = forward(robot, eq.q_b + t * step, force, guess=eq, **kw)
+            trial = forward(robot, eq.q_b + t * step, force, guess=eq, max_time=left(), **kw)
             if trial.converged and np.linalg.norm(target - trial.tip_position) < np.linalg.norm(err):
                 accepted = True
                 break
@@ -99,6 +109,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
     dist = float(np.linalg.norm(err))
     reached = dist <= tol
     msg = (f"target reached within {dist:.1e} m" if reached else
+           f"time limit of {max_time:g} s reached {dist * 1e3:.3f} mm from the target" if timed_out else
            f"target unreachable from here: the closest tip position found is {dist * 1e3:.3f} mm away "
            f"(within the feasible set, every section at least {margin * 1e3:g} mm long)")
     return replace(eq, converged=reached, message=msg, iterations=iterations)
@@ -123,7 +134,7 @@ def _constrained_step(robot, q_b, J, err, lam, scale, margin):
         JN = J @ N
         dz = N @ (JN.T @ np.linalg.solve(JN @ JN.T + lam * np.eye(3), err))
         step = dz / scale
-        g = _margins(robot, q_b) - margin
+        g = section_lengths(robot, q_b) - margin
         blocked = [i for i in range(4) if i not in active and g[i] <= 1e-9 and _CONSTRAINT_ROWS[i] @ step < 0]
         if not blocked:
             return step
@@ -131,7 +142,9 @@ def _constrained_step(robot, q_b, J, err, lam, scale, margin):
     return step
 
 
-def _margins(robot, q_b):
+def section_lengths(robot: Robot, q_b) -> np.ndarray:
+    """Lengths of the guide parts S1, S2 and of the exposed sections S3, S4 (m):
+    ``[D1, D2 - D1, L1 - D1, (L2 - D2) - (L1 - D1)]``."""
     L1, L2 = robot.outer.length, robot.inner.length
     D1, D2 = q_b[0], q_b[1]
     return np.array([D1, D2 - D1, L1 - D1, (L2 - D2) - (L1 - D1)])
