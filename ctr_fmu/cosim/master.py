@@ -19,11 +19,15 @@ always stop the run.
 
 Semantics of a step: ``doStep(t, h)`` is called with the inputs applied at ``t`` (external signals
 are evaluated at ``t``); the outputs it produces are logged at ``t + h``, together with those inputs.
+
+``run(..., log="out/run.csv")`` streams the log to disk as the run goes (:mod:`ctr_fmu.cosim.runlog`):
+one flushed CSV row per communication point, and the faults and log lines in ``out/run.events.jsonl``
+as they happen; :meth:`CosimResult.read_csv` reads a run back, also one that stopped or was killed.
+:meth:`Master.inject` puts faults into a unit's inputs (:mod:`ctr_fmu.cosim.injection`).
 """
 
 from __future__ import annotations
 
-import csv
 import logging
 import shutil
 import tempfile
@@ -34,10 +38,14 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import InvalidInputError
 from .components import DISCARD, ERROR, FATAL, OK, STATUS_LABELS, WARNING
+from .injection import Injection
+from .runlog import RunLog, events_path, read_events, read_signals
 
 ALGORITHMS = ("gauss-seidel", "jacobi")
 FAULT_POLICIES = ("stop", "continue")
+LOGGED_TYPES = ("Real", "Integer", "Boolean")  # the variables a log holds (not String)
 _LOG = logging.getLogger(__name__)
 _PY_LEVEL = {OK: logging.INFO, WARNING: logging.WARNING}
 
@@ -72,6 +80,11 @@ class Fault:
         return (f"t = {self.time:.9g} s, unit {self.unit}: {self.call} returned {status_label(self.status)}"
                 f" ({self.reason}); {self.action}")
 
+    def fields(self) -> dict:
+        """The fault as an event of the run's events file."""
+        return {"time_s": self.time, "unit": self.unit, "call": self.call, "status": self.status,
+                "status_label": status_label(self.status), "reason": self.reason, "action": self.action}
+
 
 @dataclass
 class CosimResult:
@@ -79,7 +92,7 @@ class CosimResult:
 
     ``"unit.status"`` is the fmi2Status of the unit's step at that row (0 = OK; 2 = discarded, the
     unit's outputs are those of its last good state). ``completed`` is False when a fault stopped
-    the run before ``stop_time``.
+    the run before ``stop_time`` (or, for a run read back, when it never logged its end).
     """
 
     time: np.ndarray
@@ -92,15 +105,34 @@ class CosimResult:
         return self.signals[name]
 
     def to_csv(self, path) -> Path:
-        """Write ``time_s`` and every signal, one row per communication point."""
-        path = Path(path)
+        """Write ``time_s`` and every signal, one row per communication point, and the messages,
+        faults and end of the run to the events file next to it (the files a streamed run writes)."""
         names = list(self.signals)
-        with path.open("w", newline="") as f:
-            w = csv.writer(f)
-            w.writerow(["time_s"] + names)
+        with RunLog(path, names) as log:
             for k, t in enumerate(self.time):
-                w.writerow([repr(float(t))] + [repr(self.signals[n][k].item()) for n in names])
-        return path
+                log.row(t, [self.signals[n][k] for n in names])
+            for t, unit, status, text in self.messages:
+                log.event("message", time_s=t, unit=unit, status=status, text=text)
+            for fault in self.faults:
+                log.event("fault", **fault.fields())
+            log.event("end", completed=self.completed, time_s=float(self.time[-1]) if len(self.time) else None,
+                      rows=len(self.time))
+        return Path(path)
+
+    @classmethod
+    def read_csv(cls, path) -> CosimResult:
+        """A run's log read back from its signals CSV and, if present, its events file: also a run
+        that stopped on a fault or whose process was killed (its rows up to the last complete one;
+        ``completed`` False). Status and Boolean columns come back as ints, the others as floats."""
+        time, signals, truncated = read_signals(path)
+        if truncated:
+            _LOG.warning("%s: a partial last row (interrupted write) was dropped", path)
+        events = read_events(events_path(path)) if events_path(path).exists() else []
+        faults = [Fault(e["time_s"], e["unit"], e["call"], e["status"], e["reason"], e["action"])
+                  for e in events if e["event"] == "fault"]
+        messages = [(e["time_s"], e["unit"], e["status"], e["text"]) for e in events if e["event"] == "message"]
+        completed = any(e["event"] == "end" and e["completed"] for e in events)
+        return cls(time, signals, faults, messages, completed)
 
 
 @dataclass
@@ -229,10 +261,13 @@ class Master:
         self.units: dict[str, _Unit] = {}
         self.connections: list[tuple[str, str, str, str]] = []  # (source unit, output, target unit, input)
         self.signals: dict[tuple[str, str], Callable[[float], float]] = {}
+        self.injections: dict[tuple[str, str], list[Injection]] = {}
         self._tempdirs: list[Path] = []
         self._now = 0.0
         self._pending: dict[str, list[tuple[int, str]]] = {}
         self._messages: list[tuple[float, str, int, str]] = []
+        self._faults: list[Fault] = []
+        self._log: RunLog | None = None
         self._used = False
 
     # -- set-up ---------------------------------------------------------------------------------
@@ -294,6 +329,24 @@ class Master:
         self._claim(unit, name)
         self.signals[(unit, name)] = signal
 
+    def inject(self, unit: str, name: str, *injections: Injection) -> None:
+        """Put faults into the Real input ``unit.name`` (see :mod:`ctr_fmu.cosim.injection`): inside
+        an injection's window the unit gets its faulty value instead of the value of whatever drives
+        the input (a signal, a connection, or else its start value); windows must not overlap."""
+        self._check_port(unit, name, "input")
+        if self.units[unit].ports[name].type != "Real":
+            raise ValueError(f"input {unit}.{name} is a {self.units[unit].ports[name].type}: only Real inputs take faults")
+        planned = self.injections.setdefault((unit, name), [])
+        for injection in injections:
+            if not isinstance(injection, Injection):
+                raise TypeError(f"{injection!r} is not an Injection")
+            clash = next((p for p in planned if p.overlaps(injection)), None)
+            if clash is not None:
+                raise InvalidInputError(f"injection window of {unit}.{name}",
+                                        f"[{injection.start_s!r}, {injection.stop_s!r}) s",
+                                        f"disjoint from [{clash.start_s!r}, {clash.stop_s!r}) s")
+            planned.append(injection)
+
     def _check_port(self, unit: str, name: str, causality: str) -> None:
         port = self.units[unit].ports.get(name)
         if port is None or port.causality != causality:
@@ -304,10 +357,13 @@ class Master:
             raise ValueError(f"input {unit}.{name} is already driven")
 
     # -- running --------------------------------------------------------------------------------
-    def run(self, start_time: float, stop_time: float) -> CosimResult:
+    def run(self, start_time: float, stop_time: float, *, log=None) -> CosimResult:
         """Initialise every unit at ``start_time``, step to ``stop_time`` (or a stopping fault),
         terminate and free the units. A stopped step is not logged: the last row is the last
-        communication point every unit completed."""
+        communication point every unit completed.
+
+        ``log`` (a path ``.../run.csv``): stream the log there as the run goes, and the run's
+        start, messages, faults and end to ``.../run.events.jsonl`` (:mod:`ctr_fmu.cosim.runlog`)."""
         if self._used:
             raise RuntimeError("a Master runs once: its units are freed at the end of run()")
         self._used = True
@@ -316,31 +372,67 @@ class Master:
             raise ValueError(f"stop_time - start_time = {stop_time - start_time!r} s is not a positive multiple "
                              f"of the communication step {self.step_size!r} s")
         self._cb = _callbacks(self._logger)
-        times, rows, faults, completed = [], [], [], False
+        columns = self._columns()
+        names = [f"{u.name}.{n or 'status'}" for u, n in columns]
+        times, rows, completed = [], [], False
         try:
-            fault = self._initialize(start_time, stop_time)
-            if fault is not None:
-                faults.append(fault)
-            else:
-                times.append(start_time)
-                rows.append(self._row())
+            if log is not None:
+                self._log = RunLog(log, names)
+                self._log.event("start", **self._configuration(start_time, stop_time))
+            if self._initialize(start_time, stop_time):
+                self._log_row(start_time, columns, times, rows)
                 for k in range(n_steps):
-                    if self._communication_step(start_time + k * self.step_size, faults):
+                    if self._communication_step(start_time + k * self.step_size):
                         break
-                    times.append(start_time + (k + 1) * self.step_size)
-                    rows.append(self._row())
+                    self._log_row(start_time + (k + 1) * self.step_size, columns, times, rows)
                 else:
                     completed = True
         finally:
             self._free_all()
-        for f in faults:
+            if self._log is not None:
+                self._log.event("end", completed=completed, time_s=times[-1] if times else None, rows=len(times))
+                self._log.close()
+        for f in self._faults:
             _LOG.error("%s", f)
-        signals = {n: np.array([r[n] for r in rows]) for n in (rows[0] if rows else {})}
-        return CosimResult(np.array(times), signals, faults, self._messages, completed)
+        signals = {n: np.array([r[j] for r in rows]) for j, n in enumerate(names)} if rows else {}
+        return CosimResult(np.array(times), signals, self._faults, self._messages, completed)
 
-    def _initialize(self, start_time: float, stop_time: float) -> Fault | None:
+    def _columns(self) -> list[tuple[_Unit, str | None]]:
+        """The logged signals in column order: per unit (in order) its status (name None), its
+        inputs and its outputs, in value-reference order (Real, Integer and Boolean only)."""
+        columns = []
+        for u in self.units.values():
+            columns.append((u, None))
+            for causality in ("input", "output"):
+                columns += [(u, n) for n, p in u.ports.items() if p.causality == causality and p.type in LOGGED_TYPES]
+        return columns
+
+    def _log_row(self, t: float, columns, times: list, rows: list) -> None:
+        """Record the communication point ``t`` in memory and, if streaming, on disk."""
+        row = [u.status if n is None else u.applied[n] if n in u.applied else u.outputs[n] for u, n in columns]
+        times.append(t)
+        rows.append(row)
+        if self._log is not None:
+            self._log.row(t, row)
+
+    def _configuration(self, start_time: float, stop_time: float) -> dict:
+        """The run's set-up, for the ``start`` event of the events file."""
+        return {"start_time_s": start_time, "stop_time_s": stop_time, "step_s": self.step_size,
+                "algorithm": self.algorithm, "on_fault": self.on_fault, "retries": self.retries,
+                "units": {u.name: {"parameters": u.parameters} for u in self.units.values()},
+                "connections": [f"{a}.{o} -> {b}.{i}" for a, o, b, i in self.connections],
+                "signals": [f"{u}.{n}" for u, n in self.signals],
+                "injections": [{"input": f"{u}.{n}", **j.describe()} for (u, n), js in self.injections.items() for j in js]}
+
+    def _record(self, fault: Fault) -> Fault:
+        self._faults.append(fault)
+        if self._log is not None:
+            self._log.event("fault", **fault.fields())
+        return fault
+
+    def _initialize(self, start_time: float, stop_time: float) -> bool:
         """The FMI 2 initialisation of every unit, in order: a unit's connected inputs come from the
-        units initialised before it (the others keep their start values)."""
+        units initialised before it (the others keep their start values). False after a fault."""
         self._now = start_time
         initialised = set()
         for u in self.units.values():
@@ -359,11 +451,12 @@ class Master:
                 self._call(u, "get outputs", lambda: self._read(u))
             except _StepFailed as exc:
                 u.status = exc.status
-                return Fault(start_time, u.name, exc.call, exc.status, exc.reason, "stopped")
+                self._record(Fault(start_time, u.name, exc.call, exc.status, exc.reason, "stopped"))
+                return False
             initialised.add(u.name)
-        return None
+        return True
 
-    def _communication_step(self, t: float, faults: list) -> bool:
+    def _communication_step(self, t: float) -> bool:
         """Step every unit over [t, t + h]; True when a fault stops the run."""
         self._now = t
         if self.algorithm == "jacobi":  # every unit reads the outputs at t, before any unit steps
@@ -371,14 +464,12 @@ class Master:
         for u in self.units.values():
             inputs = planned[u.name] if self.algorithm == "jacobi" else self._inputs_for(u, t)
             fault = self._advance(u, t, inputs)
-            if fault is not None:
-                faults.append(fault)
-                if fault.action == "stopped":
-                    return True
+            if fault is not None and self._record(fault).action == "stopped":
+                return True
             try:  # after fmi2Discard too: the outputs of the unit's last good state
                 self._call(u, "get outputs", lambda: self._read(u))
             except _StepFailed as exc:
-                faults.append(Fault(t, u.name, exc.call, exc.status, exc.reason, "stopped"))
+                self._record(Fault(t, u.name, exc.call, exc.status, exc.reason, "stopped"))
                 return True
         return False
 
@@ -435,11 +526,17 @@ class Master:
     # -- values ---------------------------------------------------------------------------------
     def _inputs_for(self, u: _Unit, t: float, initialised: set | None = None) -> dict:
         """Input values of ``u`` at ``t``: external signals and the latest outputs of the connected
-        units (during initialisation, of the units already initialised)."""
+        units (during initialisation, of the units already initialised), then the injected faults
+        (an injected input is always set: outside its windows to its driver's or its start value)."""
         values = {name: float(fn(t)) for (unit, name), fn in self.signals.items() if unit == u.name}
         for src, out, dst, inp in self.connections:
             if dst == u.name and (initialised is None or src in initialised):
                 values[inp] = self.units[src].outputs[out]
+        for (unit, name), injections in self.injections.items():
+            if unit == u.name:
+                nominal = values.get(name, u.ports[name].start)
+                active = next((j for j in injections if j.active(t)), None)
+                values[name] = nominal if active is None else active.apply(nominal)
         return values
 
     def _set(self, u: _Unit, values: dict) -> None:
@@ -465,14 +562,6 @@ class Master:
         for names, read in u.readers:
             u.outputs.update(zip(names, read()))
 
-    def _row(self) -> dict:
-        row = {}
-        for u in self.units.values():
-            row[f"{u.name}.status"] = u.status
-            row.update({f"{u.name}.{n}": v for n, v in u.applied.items()})
-            row.update({f"{u.name}.{n}": v for n, v in u.outputs.items()})
-        return row
-
     # -- calls, logging, teardown ---------------------------------------------------------------
     def _call(self, u: _Unit, call: str, fn) -> None:
         """Run one call of ``u``; raise _StepFailed, with the unit's log lines as the reason, if it
@@ -497,9 +586,14 @@ class Master:
         name = instance_name.decode("utf-8", "replace") if instance_name else "?"
         text = message.decode("utf-8", "replace") if message else ""
         self._pending.setdefault(name, []).append((status, text))
-        self._messages.append((self._now, name, status, text))
+        self._message(name, status, text)
         _LOG.log(_PY_LEVEL.get(status, logging.ERROR), "t = %.9g s, %s: [%s] %s", self._now, name,
                  status_label(status), text)
+
+    def _message(self, unit: str, status: int, text: str) -> None:
+        self._messages.append((self._now, unit, status, text))
+        if self._log is not None:
+            self._log.event("message", time_s=self._now, unit=unit, status=status, text=text)
 
     def _free_all(self) -> None:
         """Terminate and free every instantiated unit (not after fmi2Fatal: freeing a pythonfmu
@@ -513,6 +607,6 @@ class Master:
                 try:
                     fn()
                 except Exception as exc:
-                    self._messages.append((self._now, u.name, ERROR, f"{call} failed: {exc}"))
+                    self._message(u.name, ERROR, f"{call} failed: {exc}")
         for d in self._tempdirs:
             shutil.rmtree(d, ignore_errors=True)

@@ -1,0 +1,234 @@
+"""Co-simulation faults: the streamed run log, fault injection through the units' inputs, and
+continuing from the last good state (components here; the FMU long run at the end)."""
+
+import json
+import math
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import ctr_fmu
+from ctr_fmu.cosim import Component, CosimResult, EstimatorUnit, Master, RobotUnit
+from ctr_fmu.cosim.components import DISCARD, OK
+from ctr_fmu.cosim.injection import Injection
+from ctr_fmu.cosim.runlog import RunLog, events_path, read_events, read_signals
+from ctr_fmu.cosim.variables import Variable, VariableTable
+
+from conftest import MODELS
+
+ROBOT_FILE = MODELS / "table1.toml"
+SAMPLES = 4
+Q_B = ("D1_m", "D2_m", "a1_rad", "a2_rad")
+TAU_B = ("tau_D1_N", "tau_D2_N", "tau_a1_Nm", "tau_a2_Nm")
+
+
+def q_b(t):
+    """A base trajectory (m, rad): the inner tube retracts while both tubes turn."""
+    return [0.04, 0.078 - 0.01 * t, 0.3 * t, -0.2 * t]
+
+
+def tip_force(t):
+    """The robot's tip force (N, local frame)."""
+    return [0.1 * math.sin(5 * t), -0.05 + 0.1 * t, 0.03]
+
+
+def robot_estimator(on_fault="continue", trajectory=q_b):
+    """Robot component -> estimator component on ``trajectory``, both in the local frame."""
+    m = Master(0.01, on_fault=on_fault)
+    m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
+    m.add_component("estimator", Component(EstimatorUnit(ROBOT_FILE, SAMPLES)))
+    for j, name in enumerate(Q_B):
+        m.set_input("robot", name, lambda t, j=j: trajectory(t)[j])
+        m.set_input("estimator", name, lambda t, j=j: trajectory(t)[j])
+    for j, c in enumerate("xyz"):
+        m.set_input("robot", f"tip_force_{c}_N", lambda t, j=j: tip_force(t)[j])
+    m.connect("robot", "estimator")
+    return m
+
+
+def assert_same_signals(a: CosimResult, b: CosimResult):
+    assert list(a.signals) == list(b.signals)
+    assert np.array_equal(a.time, b.time)
+    for name in a.signals:
+        assert a[name].dtype.kind == b[name].dtype.kind, name
+        assert np.array_equal(a[name], b[name], equal_nan=True), name
+
+
+# -- the run log ---------------------------------------------------------------------------------
+def test_streamed_log_reads_back_as_the_in_memory_result(tmp_path):
+    """Every row, the statuses (ints), the injected NaN, the faults and the messages: the streamed
+    files read back into the same CosimResult, and to_csv writes the same files."""
+    m = robot_estimator()
+    m.inject("estimator", "tau_D1_N", Injection(0.05, 0.07, value=math.nan))
+    result = m.run(0.0, 0.1, log=tmp_path / "run.csv")
+    assert result.completed and [f.time for f in result.faults] == pytest.approx([0.05, 0.06])
+    back = CosimResult.read_csv(tmp_path / "run.csv")
+    assert_same_signals(back, result)
+    assert back.faults == result.faults and back.messages == result.messages and back.completed
+    assert math.isnan(back["estimator.tau_D1_N"][6]) and back["estimator.status"].tolist()[5:9] == [0, 2, 2, 0]
+    header = (tmp_path / "run.csv").read_text().splitlines()[0].split(",")
+    assert header[:3] == ["time_s", "robot.status", "robot.D1_m"] and "estimator.tip_force_z_N" in header
+    events = read_events(events_path(tmp_path / "run.csv"))
+    assert events[0]["event"] == "start" and events[0]["step_s"] == 0.01
+    (injected,) = events[0]["injections"]
+    assert math.isnan(injected.pop("value"))  # written as JSON's NaN
+    assert injected == {"input": "estimator.tau_D1_N", "start_s": 0.05, "stop_s": 0.07}
+    assert events[-1] == {"event": "end", "completed": True, "time_s": pytest.approx(0.1), "rows": 11}
+    assert [e["time_s"] for e in events if e["event"] == "fault"] == pytest.approx([0.05, 0.06])
+    result.to_csv(tmp_path / "again.csv")
+    assert (tmp_path / "again.csv").read_text() == (tmp_path / "run.csv").read_text()
+    assert_same_signals(CosimResult.read_csv(tmp_path / "again.csv"), result)
+
+
+def test_a_stopped_run_leaves_a_complete_log_up_to_the_fault(tmp_path):
+    m = robot_estimator(on_fault="stop")
+    m.inject("estimator", "D1_m", Injection(0.04, 0.05, value=0.25))
+    result = m.run(0.0, 0.1, log=tmp_path / "run.csv")
+    assert not result.completed and result.time[-1] == pytest.approx(0.04)
+    back = CosimResult.read_csv(tmp_path / "run.csv")
+    assert_same_signals(back, result)
+    assert not back.completed and len(back.time) == 5
+    (fault,) = back.faults
+    assert (fault.time, fault.unit, fault.status, fault.action) == (pytest.approx(0.04), "estimator", DISCARD, "stopped")
+    assert "invalid q_b[0] (D1) = 0.25: must be in [" in fault.reason
+    assert read_events(events_path(tmp_path / "run.csv"))[-1]["completed"] is False
+
+
+_KILLED = r"""
+import os, signal, sys
+sys.path.insert(0, sys.argv[2])
+from test_cosim_faults import q_b, robot_estimator
+def trajectory(t):  # kills the process when asked for t = 0.05 s
+    if t > 0.045:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return q_b(t)
+robot_estimator(trajectory=trajectory).run(0.0, 0.1, log=sys.argv[1])
+"""
+
+
+def test_a_killed_run_leaves_every_completed_row_readable(tmp_path):
+    """SIGKILL in the middle of a run (while the step from t = 0.05 s gathers its inputs): the CSV
+    holds the rows 0 ... 0.05 s, equal to those of a run that went on, and no end event."""
+    path = tmp_path / "run.csv"
+    done = subprocess.run([sys.executable, "-c", _KILLED, str(path), str(MODELS.parent / "tests")],
+                          capture_output=True, text=True, timeout=120, cwd=MODELS.parent)
+    assert done.returncode == -9, done.stderr
+    killed = CosimResult.read_csv(path)
+    assert not killed.completed and killed.time == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
+    full = robot_estimator().run(0.0, 0.1)
+    for name in full.signals:
+        assert np.array_equal(killed[name], full[name][:6]), name
+    assert [e["event"] for e in read_events(events_path(path))] == ["start"]
+
+
+def test_reading_drops_a_partial_last_row_and_rejects_a_malformed_one(tmp_path):
+    path = tmp_path / "run.csv"
+    with RunLog(path, ["u.x_m", "u.status"]) as log:
+        log.row(0.0, [1.5, 0])
+        log.row(0.1, [math.inf, 2])
+    with path.open("a") as f:
+        f.write("0.2,3.")  # what a write cut short leaves
+    time, signals, truncated = read_signals(path)
+    assert truncated and time.tolist() == [0.0, 0.1]
+    assert signals["u.x_m"].tolist() == [1.5, math.inf] and signals["u.status"].tolist() == [0, 2]
+    assert signals["u.status"].dtype.kind == "i"
+    path.write_text("time_s,u.x_m\n0.0,1.0,2.0\n")
+    with pytest.raises(ValueError, match="line 2: 3 fields, the header has 2"):
+        read_signals(path)
+
+
+# -- injection -----------------------------------------------------------------------------------
+def test_injections_are_checked():
+    with pytest.raises(ctr_fmu.InvalidInputError, match="injection.stop_s"):
+        Injection(0.2, 0.1, value=1.0)
+    with pytest.raises(ctr_fmu.InvalidInputError, match="exactly one"):
+        Injection(0.0, 0.1, value=1.0, offset=2.0)
+    with pytest.raises(ctr_fmu.InvalidInputError, match="injection.offset"):
+        Injection(0.0, 0.1, offset=math.nan)
+    m = robot_estimator()
+    m.inject("estimator", "D1_m", Injection(0.1, 0.2, value=0.3))
+    with pytest.raises(ctr_fmu.InvalidInputError, match=r"disjoint from \[0.1, 0.2\) s"):
+        m.inject("estimator", "D1_m", Injection(0.15, 0.3, value=0.3))
+    with pytest.raises(ValueError, match="no input 'tip_force_x_N'"):
+        m.inject("estimator", "tip_force_x_N", Injection(0.0, 0.1, value=0.0))
+    m.add_unit("labelled", SimpleNamespace(), VariableTable("labelled", (Variable("label", "String", "input", "a"),)))
+    with pytest.raises(ValueError, match="only Real inputs"):
+        m.inject("labelled", "label", Injection(0.0, 0.1, value=0.0))
+
+
+def test_an_injected_input_nobody_drives_returns_to_its_start_value():
+    """robot.tip_force_x_N is left at its start value 0 N: 0.5 N in [0.02, 0.04) s, then 0 again;
+    an offset shifts the driven estimator.tau_a1_Nm by 1e-5 N m (from the initialisation on)."""
+    m = Master(0.01)
+    m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
+    for name, value in zip(Q_B, q_b(0.0)):
+        m.set_input("robot", name, lambda t, v=value: v)
+    m.add_component("estimator", Component(EstimatorUnit(ROBOT_FILE, SAMPLES)))
+    m.connect("robot", "estimator", list(TAU_B))
+    for name, value in zip(Q_B, q_b(0.0)):
+        m.set_input("estimator", name, lambda t, v=value: v)
+    m.inject("robot", "tip_force_x_N", Injection(0.02, 0.04, value=0.5))
+    m.inject("estimator", "tau_a1_Nm", Injection(0.0, 0.02, offset=1e-5))
+    r = m.run(0.0, 0.06)
+    assert r["robot.tip_force_x_N"].tolist() == [0.0, 0.0, 0.0, 0.5, 0.5, 0.0, 0.0]
+    shift = r["estimator.tau_a1_Nm"] - r["robot.tau_a1_Nm"]
+    assert shift[:3] == pytest.approx([1e-5] * 3, abs=1e-15) and np.all(shift[3:] == 0)
+
+
+# -- continuing from the last good state -----------------------------------------------------------
+def _unit_run(unit, inputs):
+    """Initialise ``unit`` on ``inputs[0]`` and step it through the rest: the statuses, outputs and
+    log lines of every row."""
+    statuses, outputs, logs = [], [], []
+    outs = unit.table.vrs("output")
+    for k, row in enumerate(inputs):
+        for name, value in row.items():
+            unit.set(unit.table.vr(name), value)
+        statuses.append(unit.initialize() if k == 0 else unit.step(0.01 * (k - 1), 0.01))
+        outputs.append([unit.get(vr) for vr in outs])
+        logs.append(" ".join(m for _, m in unit.drain()))
+    return statuses, outputs, logs
+
+
+def _history(robot, n=8):
+    """Unit inputs along the trajectory: (robot rows, estimator rows)."""
+    robot_rows, estimator_rows = [], []
+    for k in range(n):
+        t = 0.01 * k
+        eq = ctr_fmu.forward(robot, q_b(t), tip_force(t))
+        robot_rows.append(dict(zip(Q_B, q_b(t))) | dict(zip(("tip_force_x_N", "tip_force_y_N", "tip_force_z_N"), tip_force(t))))
+        estimator_rows.append(dict(zip(Q_B, q_b(t))) | dict(zip(TAU_B, eq.tau_b.tolist())))
+    return robot_rows, estimator_rows
+
+
+@pytest.mark.parametrize("unit, name, value, cause", [
+    ("estimator", "tau_a2_Nm", math.nan, "input rejected: invalid tau_a2_Nm = nan"),
+    ("estimator", "D1_m", 0.25, "input rejected: invalid q_b[0] (D1) = 0.25"),
+    ("estimator", "D2_m", 0.03, "input rejected: invalid q_b[1] (D2) = 0.03"),
+    ("estimator", "tau_a2_Nm", 0.05, "estimation did not converge: readings inconsistent with the model: weighted misfit"),  # offset
+    ("robot", "tip_force_x_N", math.nan, "input rejected: invalid tip_force_x_N = nan"),
+    ("robot", "D1_m", 0.25, "input rejected: invalid q_b[0] (D1) = 0.25"),
+    ("robot", "tip_force_z_N", 1e3, "forward solve did not converge: "),
+])
+def test_a_discarded_step_leaves_the_warm_start_state_untouched(robot, unit, name, value, cause):
+    """A unit fed a faulty input at row 4 discards that step and then gives, bit for bit, the
+    outputs of a unit that never saw row 4: the failed solve changed nothing it starts from."""
+    rows = _history(robot)[unit == "estimator"]
+    make = (lambda: EstimatorUnit(ROBOT_FILE, SAMPLES)) if unit == "estimator" else (lambda: RobotUnit(ROBOT_FILE, SAMPLES))
+    faulty = [dict(r) for r in rows]
+    if name == "tau_a2_Nm" and not math.isnan(value):
+        faulty[4][name] += value  # a reading no tip force explains
+    else:
+        faulty[4][name] = value
+    statuses, outputs, logs = _unit_run(make(), faulty)
+    skipped = _unit_run(make(), rows[:4] + rows[5:])[1]
+    assert statuses == [OK] * 4 + [DISCARD] + [OK] * 3
+    assert f"doStep(t = 0.03 s, h = 0.01 s) discarded: {cause}" in logs[4]
+    if "converge" in cause:  # a genuine solver failure, with the residual it reached
+        assert "(reading misfit " in logs[4] if unit == "estimator" else "(residual " in logs[4]
+        assert outputs[4][-1] > (6.0 if unit == "estimator" else 1e-6)  # residual_norm output
+    assert outputs[:4] == skipped[:4] and outputs[5:] == skipped[4:]
+    assert outputs[4][:-2] == outputs[3][:-2] and outputs[4][-2] is False  # last good outputs, marked stale
