@@ -232,3 +232,107 @@ def test_a_discarded_step_leaves_the_warm_start_state_untouched(robot, unit, nam
         assert outputs[4][-1] > (6.0 if unit == "estimator" else 1e-6)  # residual_norm output
     assert outputs[:4] == skipped[:4] and outputs[5:] == skipped[4:]
     assert outputs[4][:-2] == outputs[3][:-2] and outputs[4][-2] is False  # last good outputs, marked stale
+
+
+# -- a long run of the estimator FMU with injected faults ------------------------------------------------
+@pytest.fixture(scope="module")
+def estimator_fmu(tmp_path_factory):
+    from ctr_fmu.cosim.fmu import build_fmu
+
+    return build_fmu("estimator", ROBOT_FILE, tmp_path_factory.mktemp("fmu"), shape_samples=SAMPLES)
+
+
+STOP_S = 2.5  # 250 communication steps
+FAULTS = {  # input -> injection; the estimator's q_b and readings, and the robot's tip force
+    ("estimator", "tau_D1_N"): Injection(0.50, 0.52, value=math.nan),  # a NaN reading for two steps
+    ("estimator", "D1_m"): Injection(0.90, 0.91, value=0.25),  # beyond the outer tube's 0.2 m
+    ("estimator", "D2_m"): Injection(1.20, 1.21, value=0.03),  # D2 < D1
+    ("estimator", "tau_a2_Nm"): Injection(1.50, 1.53, offset=0.05),  # a reading no tip force explains
+    ("robot", "tip_force_z_N"): Injection(1.80, 1.81, value=1e3),  # beyond what the forward solve reaches
+}
+
+_LONG_RUN = r"""
+import json, sys
+from pathlib import Path
+import numpy as np
+sys.path.insert(0, sys.argv[3])
+from ctr_fmu.cosim import Component, Master, RobotUnit
+from test_cosim_faults import FAULTS, Q_B, ROBOT_FILE, SAMPLES, STOP_S, q_b, tip_force
+
+fmu, out = sys.argv[1], Path(sys.argv[2])
+
+def run(name, on_fault, faults):
+    m = Master(0.01, on_fault=on_fault)
+    m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
+    m.add_fmu("estimator", fmu)
+    for j, input_ in enumerate(Q_B):
+        m.set_input("robot", input_, lambda t, j=j: q_b(t)[j])
+        m.set_input("estimator", input_, lambda t, j=j: q_b(t)[j])
+    for j, c in enumerate("xyz"):
+        m.set_input("robot", f"tip_force_{c}_N", lambda t, j=j: tip_force(t)[j])
+    m.connect("robot", "estimator")
+    for (unit, input_), injection in faults.items():
+        m.inject(unit, input_, injection)
+    r = m.run(0.0, STOP_S, log=out / f"{name}.csv")
+    np.savez(out / f"{name}.npz", time=r.time, **r.signals)
+    return {"completed": r.completed, "faults": [[f.time, f.unit, f.call, f.status, f.reason, f.action] for f in r.faults]}
+
+print(json.dumps({"reference": run("reference", "stop", {}), "continued": run("continued", "continue", FAULTS),
+                  "stopped": run("stopped", "stop", FAULTS)}))
+"""
+
+
+def _in_memory(path):
+    with np.load(path) as saved:
+        return {name: saved[name] for name in saved.files}
+
+
+def test_long_fmu_run_reports_every_injected_fault_and_resumes_from_the_last_good_state(estimator_fmu, tmp_path):
+    """250 steps of the estimator FMU fed by the robot component, with NaN, out-of-range and
+    solver-failure faults injected: every fault reported (time, unit, cause); the streamed CSV
+    equals the in-memory log; outside the faulty rows the outputs equal a fault-free run; with
+    on_fault="stop" the log ends at the first fault. In a child process (a crash fails the test)."""
+    done = subprocess.run([sys.executable, "-c", _LONG_RUN, str(estimator_fmu), str(tmp_path), str(MODELS.parent / "tests")],
+                          capture_output=True, text=True, timeout=300, cwd=MODELS.parent)
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(done.stdout.splitlines()[-1])
+    assert runs["reference"] == {"completed": True, "faults": []}
+
+    continued = runs["continued"]
+    assert continued["completed"]
+    reported = [(round(t, 6), unit) for t, unit, *_ in continued["faults"]]
+    assert reported == [(0.5, "estimator"), (0.51, "estimator"), (0.9, "estimator"), (1.2, "estimator"),
+                        (1.5, "estimator"), (1.51, "estimator"), (1.52, "estimator"), (1.8, "robot")]
+    causes = [reason for *_, reason, _ in continued["faults"]]
+    assert all("input rejected: invalid tau_D1_N = nan: must be finite" in c for c in causes[:2])
+    assert "invalid q_b[0] (D1) = 0.25: must be in [" in causes[2] and "0.2) m" in causes[2]
+    assert "invalid q_b[1] (D2) = 0.03: must be >= D1 + " in causes[3]
+    assert all("estimation did not converge: readings inconsistent with the model: weighted misfit" in c
+               and "(reading misfit " in c for c in causes[4:7])
+    assert "forward solve did not converge: " in causes[7] and "(residual " in causes[7]
+    for t, unit, call, status, reason, action in continued["faults"]:
+        assert call == "fmi2DoStep" and status == DISCARD and action.startswith("continued")
+        assert f"doStep(t = {t:.9g} s, h = 0.01 s) discarded" in reason
+
+    reference = _in_memory(tmp_path / "reference.npz")
+    result = _in_memory(tmp_path / "continued.npz")
+    streamed = CosimResult.read_csv(tmp_path / "continued.csv")
+    assert streamed.completed and len(streamed.time) == 251 and list(streamed.signals) == list(result)[1:]
+    assert all(np.array_equal(streamed[n], result[n], equal_nan=True) for n in streamed.signals)
+    assert [(round(f.time, 6), f.unit) for f in streamed.faults] == reported
+
+    faulty_rows = np.flatnonzero(result["estimator.status"] + result["robot.status"])
+    assert (np.round(result["time"][faulty_rows] - 0.01, 6).tolist()
+            == [t for t, _ in reported])  # the row after each faulty step
+    outputs = [n for n in result if n.startswith("estimator.") and n.split(".")[1][:3] in ("tip", "sha")]
+    good = np.setdiff1d(np.arange(251), faulty_rows)
+    held = faulty_rows[result["estimator.status"][faulty_rows] != 0]  # the estimator's own discarded steps
+    for name in outputs:
+        assert np.abs(result[name][good] - reference[name][good]).max() < 1e-8, name
+        assert np.array_equal(result[name][held], result[name][held - 1]), name  # held at the last good state
+    assert np.all(result["estimator.residual_norm"][faulty_rows[4:7]] > 6.0)
+
+    stopped = CosimResult.read_csv(tmp_path / "stopped.csv")
+    assert not stopped.completed and len(stopped.time) == 51 and stopped.time[-1] == pytest.approx(0.5)
+    assert [(round(f.time, 6), f.unit, f.action) for f in stopped.faults] == [(0.5, "estimator", "stopped")]
+    assert all(np.array_equal(stopped[n], reference[n][:51]) for n in stopped.signals)
