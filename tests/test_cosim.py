@@ -182,7 +182,8 @@ def test_faults_are_reported_with_time_and_cause_and_the_process_exits_cleanly(f
     assert diverging["completed"] and len(diverging["faults"]) == 1
     t, unit, call, status, reason, action = diverging["faults"][0]
     assert (t, unit, status) == (pytest.approx(0.05), "robot", 2)
-    assert "forward solve did not converge: load ramping stalled" in reason
+    assert "forward solve did not converge: " in reason and "(residual " in reason
+    assert "%%" not in reason  # the FMU's printf escape is undone by the master
 
     bad = runs["bad_parameter"]  # pythonfmu cannot return fmi2Error: the master reads the error log line
     assert not bad["completed"] and bad["last_time"] is None

@@ -178,6 +178,41 @@ def test_an_injected_input_nobody_drives_returns_to_its_start_value():
     assert shift[:3] == pytest.approx([1e-5] * 3, abs=1e-15) and np.all(shift[3:] == 0)
 
 
+def test_cosim_command_injects_a_faults_file_and_streams_the_log(tmp_path, capsys):
+    """``ctr-fmu cosim --faults models/faults-palpate.toml --on-fault continue``: every fault of
+    the file reported at its time, the run completed, the log streamed, exit code 1."""
+    from ctr_fmu.cli import main
+
+    assert main(["cosim", "--faults", str(MODELS / "faults-palpate.toml"), "--on-fault", "continue",
+                 "--out", str(tmp_path)]) == 1
+    run = CosimResult.read_csv(tmp_path / "palpate.csv")
+    assert run.completed and len(run.time) == 101
+    assert [(round(f.time, 6), f.unit) for f in run.faults] == [
+        (0.2, "estimator"), (0.21, "estimator"), (0.35, "estimator"), (0.45, "estimator"),
+        (0.55, "estimator"), (0.56, "estimator"), (0.57, "estimator"), (0.8, "robot")]
+    out = capsys.readouterr()
+    assert "rows without a discarded step" in out.out and "fault: t = 0.55 s, unit estimator" in out.err
+
+
+@pytest.mark.parametrize("text, field", [
+    ('[[fault]]\nunit = "robot"\ninput = "D1_m"\nstart_s = 0.1\nstop_s = 0.2\nvalue = "x"\n', "faults.fault[0].value"),
+    ('[[fault]]\nunit = "robot"\ninput = "D1_m"\nstart_s = 0.1\nstop_s = 0.2\nvalue = 1.0\nwhen = 3\n',
+     "faults.fault[0].when"),
+    ('[[fault]]\nunit = "robot"\nstart_s = 0.1\nstop_s = 0.2\nvalue = 1.0\n', "faults.fault[0].input"),
+    ('[[fault]]\nunit = "robot"\ninput = "D1_m"\nstart_s = 0.1\nvalue = 1.0\n', "faults.fault[0].stop_s"),
+    ('[[fault]]\nunit = "robot"\ninput = "tau_D1_N"\nstart_s = 0.1\nstop_s = 0.2\nvalue = 1.0\n', "faults.fault[0]"),
+    ('[[fault]]\nunit = "camera"\ninput = "D1_m"\nstart_s = 0.1\nstop_s = 0.2\nvalue = 1.0\n', "faults.fault[0]"),
+])
+def test_a_bad_faults_file_is_an_error_naming_the_field(tmp_path, text, field):
+    from ctr_fmu.cosim.cli import load_faults, load_scenario, scenario_master
+
+    path = tmp_path / "faults.toml"
+    path.write_text(text)
+    with pytest.raises(ctr_fmu.InvalidInputError) as err:
+        scenario_master(load_scenario(MODELS / "scenario-palpate.toml"), faults=load_faults(path))
+    assert err.value.field == field
+
+
 # -- continuing from the last good state -----------------------------------------------------------
 def _unit_run(unit, inputs):
     """Initialise ``unit`` on ``inputs[0]`` and step it through the rest: the statuses, outputs and

@@ -2,12 +2,15 @@
 
 ``build-fmu`` writes ``CtrEstimator.fmu`` or ``CtrRobot.fmu``. ``cosim`` runs a scenario file
 (``models/scenario-palpate.toml``): the robot unit, the soft sphere and the estimator unit under
-the :class:`~ctr_fmu.cosim.master.Master`, then writes every logged signal to a CSV and the true
-(robot input) against the estimated tip force to a PNG. Units are converted here, at the edge.
+the :class:`~ctr_fmu.cosim.master.Master`, streaming every logged signal to a CSV (and the faults
+and log lines to an events file) as it runs, then plots the true (robot input) against the
+estimated tip force to a PNG. ``--faults`` injects the faults of a faults file
+(``models/faults-palpate.toml``) into the units' inputs. Units are converted here, at the edge.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import sys
@@ -21,7 +24,9 @@ from ..description import read_toml
 from ..environment import SoftSphere
 from ..errors import InvalidInputError, check_finite
 from .components import Component, EnvironmentUnit, EstimatorUnit, RobotUnit
+from .injection import Injection
 from .master import ALGORITHMS, FAULT_POLICIES, CosimResult, Master
+from .runlog import events_path
 from .variables import Q_B, TAU_B, TIP_FORCE, TIP_POSITION
 
 MODELS = Path(__file__).resolve().parents[2] / "models"
@@ -29,6 +34,7 @@ _TOP_KEYS = {"name", "robot", "step_s", "stop_time_s", "algorithm", "method", "s
              "retries", "trajectory", "sphere"}
 _TRAJECTORY = (("d1_mm", 1e-3), ("d2_mm", 1e-3), ("a1_deg", math.pi / 180), ("a2_deg", math.pi / 180))
 _SPHERE_KEYS = {"centre_mm", "radius_mm", "force_coefficients_n_per_m_i"}
+_FAULT_KEYS = {"unit", "input", "start_s", "stop_s", "value", "offset"}
 
 
 @dataclass(frozen=True)
@@ -105,12 +111,39 @@ def load_scenario(path) -> Scenario:
                           coefficients=_numbers(sphere, "force_coefficients_n_per_m_i", "scenario.sphere")))
 
 
-def scenario_master(scenario: Scenario, fmu_dir=None) -> Master:
+def load_faults(path) -> tuple[tuple[str, str, Injection], ...]:
+    """Read a faults file: ``[[fault]]`` tables with ``unit``, ``input`` (a unit-suffixed input
+    name), ``start_s``, ``stop_s`` and ``value`` (SI, ``nan`` allowed) or ``offset``."""
+    path = Path(path)
+    data = read_toml(path, "faults file")
+    if set(data) - {"fault"}:
+        raise InvalidInputError(f"faults.{min(set(data) - {'fault'})}", "(unknown key)", "fault")
+    faults = []
+    for k, table in enumerate(data.get("fault", [])):
+        where = f"faults.fault[{k}]"
+        extra = sorted(set(table) - _FAULT_KEYS)
+        if extra:
+            raise InvalidInputError(f"{where}.{extra[0]}", "(unknown key)", f"one of {sorted(_FAULT_KEYS)}")
+        for key in ("unit", "input"):
+            if not isinstance(table.get(key), str):
+                raise InvalidInputError(f"{where}.{key}", table.get(key, "(missing)"), "a unit or input name")
+        times = [_numbers(table, key, where)[0] for key in ("start_s", "stop_s")]
+        change = {}
+        for key in ("value", "offset"):
+            if key in table:
+                if isinstance(table[key], bool) or not isinstance(table[key], (int, float)):
+                    raise InvalidInputError(f"{where}.{key}", table[key], "a number, in the SI unit of the input")
+                change[key] = float(table[key])
+        faults.append((table["unit"], table["input"], Injection(*times, **change)))
+    return tuple(faults)
+
+
+def scenario_master(scenario: Scenario, fmu_dir=None, faults=()) -> Master:
     """The master of a scenario: robot -> environment -> estimator, all tip forces spatial.
 
     With ``fmu_dir`` (holding ``CtrRobot.fmu`` and ``CtrEstimator.fmu`` built with the scenario's
     robot and shape samples, which they ship) the two model units are the FMUs, else the in-process
-    components.
+    components. ``faults``: ``(unit, input, Injection)`` triples (:func:`load_faults`).
     """
     m = Master(scenario.step, algorithm=scenario.algorithm, on_fault=scenario.on_fault, retries=scenario.retries)
     robot_file, n = scenario.robot_file.resolve(), scenario.shape_samples
@@ -130,6 +163,13 @@ def scenario_master(scenario: Scenario, fmu_dir=None) -> Master:
     m.connect("robot", "environment", [name for name, _, _ in TIP_POSITION])
     m.connect("environment", "robot", [name for name, _, _ in TIP_FORCE])
     m.connect("robot", "estimator", [name for name, _, _ in TAU_B])
+    for k, (unit, name, injection) in enumerate(faults):
+        try:
+            m.inject(unit, name, injection)
+        except InvalidInputError:
+            raise
+        except ValueError as exc:
+            raise InvalidInputError(f"faults.fault[{k}]", f"{unit}.{name}", f"a Real input of a unit ({exc})") from None
     return m
 
 
@@ -183,8 +223,12 @@ def cmd_build_fmu(args) -> int:
 
 @_reported
 def cmd_cosim(args) -> int:
-    """ctr-fmu cosim: run the scenario, write <name>.csv and <name>.png; exit code 1 on a fault."""
+    """ctr-fmu cosim: run the scenario streaming <name>.csv and <name>.events.jsonl, plot <name>.png;
+    exit code 1 on a fault."""
     scenario = load_scenario(args.scenario)
+    if args.on_fault is not None:
+        scenario = dataclasses.replace(scenario, on_fault=args.on_fault)
+    faults = load_faults(args.faults) if args.faults else ()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_cosim_") as tmp:
@@ -195,20 +239,24 @@ def cmd_cosim(args) -> int:
             fmu_dir = Path(tmp)
             for unit in ("robot", "estimator"):
                 build_fmu(unit, scenario.robot_file, fmu_dir, shape_samples=scenario.shape_samples)
-        result = scenario_master(scenario, fmu_dir).run(0.0, scenario.stop_time)
-    csv_path = result.to_csv(out / f"{scenario.name}.csv")
+        csv_path = out / f"{scenario.name}.csv"
+        result = scenario_master(scenario, fmu_dir, faults).run(0.0, scenario.stop_time, log=csv_path)
     face = "FMUs" if args.fmu else "Python components"
     png_path = plot_forces(result, out / f"{scenario.name}.png",
                            f"{scenario.name}: true vs estimated tip force ({scenario.algorithm}, {face})")
-    error = max(float(np.max(np.abs(result[f"estimator.tip_force_{c}_N"] - result[f"robot.tip_force_{c}_N"])))
-                for c in "xyz") if len(result.time) else math.nan
-    peak = float(np.max(np.linalg.norm(np.column_stack([result[f"robot.tip_force_{c}_N"] for c in "xyz"]), axis=1))) \
-        if len(result.time) else math.nan
+    good = np.all([result[f"{u}.status"] == 0 for u in ("robot", "environment", "estimator")], axis=0) \
+        if len(result.time) else np.zeros(0, bool)  # rows without a discarded step
+    true = np.column_stack([result[f"robot.tip_force_{c}_N"][good] for c in "xyz"]) if good.any() else np.zeros((0, 3))
+    estimated = np.column_stack([result[f"estimator.tip_force_{c}_N"][good] for c in "xyz"]) if good.any() else true
+    error = float(np.max(np.abs(estimated - true))) if len(true) else math.nan
+    peak = float(np.max(np.linalg.norm(true, axis=1))) if len(true) else math.nan
+    rows = "" if good.all() else f" (over the {good.sum()} of {len(good)} rows without a discarded step)"
     print(f"{scenario.name}: {len(result.time) - 1} steps of {scenario.step:g} s ({scenario.algorithm}, {face}), "
-          f"peak contact force {peak:.4f} N, max |estimated - true| {error:.2e} N")
+          f"peak contact force {peak:.4f} N, max |estimated - true| {error:.2e} N{rows}")
     for fault in result.faults:
         print(f"fault: {fault}", file=sys.stderr)
-    print(f"signals written to {csv_path}, plot to {png_path}", file=sys.stderr)
+    print(f"signals written to {csv_path}, faults and log lines to {events_path(csv_path)}, plot to {png_path}",
+          file=sys.stderr)
     return 0 if result.completed and not result.faults else 1
 
 
@@ -225,4 +273,6 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--scenario", default=str(MODELS / "scenario-palpate.toml"), help="scenario file (TOML)")
     p.add_argument("--out", default="out", help="directory for <name>.csv and <name>.png (default: out)")
     p.add_argument("--fmu", action="store_true", help="build and run the robot and estimator as FMUs")
+    p.add_argument("--faults", help="faults file (TOML, [[fault]] tables) to inject into the units' inputs")
+    p.add_argument("--on-fault", choices=FAULT_POLICIES, help="override the scenario's on_fault (stop or continue)")
     p.set_defaults(func=cmd_cosim)

@@ -430,8 +430,8 @@ class Component:
         if not self._logging_on:
             return
         cb = self._callbacks
-        if cb is not None and cb.logger:
+        if cb is not None and cb.logger:  # the message is a printf format, as from an FMU: escape "%"
             cb.logger(cb.componentEnvironment, self.instanceName.encode("utf-8"), status,
-                      LOG_CATEGORIES[status].encode("utf-8"), message.encode("utf-8"))
+                      LOG_CATEGORIES[status].encode("utf-8"), message.replace("%", "%%").encode("utf-8"))
         else:
             print(f"[{STATUS_LABELS[status]}] {message}")

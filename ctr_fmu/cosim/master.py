@@ -348,6 +348,8 @@ class Master:
             planned.append(injection)
 
     def _check_port(self, unit: str, name: str, causality: str) -> None:
+        if unit not in self.units:
+            raise ValueError(f"no unit named {unit!r} (units: {', '.join(self.units)})")
         port = self.units[unit].ports.get(name)
         if port is None or port.causality != causality:
             raise ValueError(f"unit {unit!r} has no {causality} {name!r}")
@@ -584,7 +586,8 @@ class Master:
 
     def _logger(self, env, instance_name, status, category, message):
         name = instance_name.decode("utf-8", "replace") if instance_name else "?"
-        text = message.decode("utf-8", "replace") if message else ""
+        # an FMI 2 log message is a printf format (here without arguments): "%%" is a percent sign
+        text = message.decode("utf-8", "replace").replace("%%", "%") if message else ""
         self._pending.setdefault(name, []).append((status, text))
         self._message(name, status, text)
         _LOG.log(_PY_LEVEL.get(status, logging.ERROR), "t = %.9g s, %s: [%s] %s", self._now, name,
