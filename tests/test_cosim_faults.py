@@ -109,9 +109,10 @@ robot_estimator(trajectory=trajectory).run(0.0, 0.1, log=sys.argv[1])
 """
 
 
-def test_a_killed_run_leaves_every_completed_row_readable(tmp_path):
+def test_a_killed_run_leaves_every_completed_row_readable_and_can_be_resumed(tmp_path):
     """SIGKILL in the middle of a run (while the step from t = 0.05 s gathers its inputs): the CSV
-    holds the rows 0 ... 0.05 s, equal to those of a run that went on, and no end event."""
+    holds the rows 0 ... 0.05 s, equal to those of a run that went on, and no end event. Resumed
+    from its last row, the run goes on as if never killed (to solver tolerance)."""
     path = tmp_path / "run.csv"
     done = subprocess.run([sys.executable, "-c", _KILLED, str(path), str(MODELS.parent / "tests")],
                           capture_output=True, text=True, timeout=120, cwd=MODELS.parent)
@@ -122,6 +123,36 @@ def test_a_killed_run_leaves_every_completed_row_readable(tmp_path):
     for name in full.signals:
         assert np.array_equal(killed[name], full[name][:6]), name
     assert [e["event"] for e in read_events(events_path(path))] == ["start"]
+
+    resumed = robot_estimator().resume(path, 0.1)
+    assert resumed.completed and resumed.time == pytest.approx(full.time, abs=1e-12)
+    assert [e["event"] for e in read_events(events_path(path)) if e["event"] != "message"] == ["start", "resume", "end"]
+    for name in full.signals:
+        assert np.array_equal(resumed[name][:6], killed[name]), name
+        if not name.endswith("residual_norm"):  # a misfit near 0, not a physical value
+            assert np.abs(resumed[name][6:] - full[name][6:]).max() < 1e-9, name
+    with pytest.raises(ValueError, match="columns are not those of this master's units"):
+        Master(0.01).resume(path, 0.2)
+
+
+def test_resuming_after_discarded_steps_starts_from_each_units_last_good_row(tmp_path):
+    """A run whose last two estimator steps were discarded (NaN readings), resumed without the
+    fault: the estimator restarts from the inputs of its last good row, not the NaN ones, and the
+    resumed rows equal those of a fault-free run."""
+    path = tmp_path / "run.csv"
+    m = robot_estimator()
+    m.inject("estimator", "tau_a1_Nm", Injection(0.04, 0.06, value=math.nan))
+    first = m.run(0.0, 0.06, log=path)
+    assert first["estimator.status"].tolist() == [0, 0, 0, 0, 0, 2, 2]
+    resumed = robot_estimator().resume(path, 0.1)
+    full = robot_estimator().run(0.0, 0.1)
+    assert resumed.completed and len(resumed.time) == 11 and len(resumed.faults) == 2
+    for name in full.signals:
+        if not name.endswith("residual_norm"):
+            assert np.abs(resumed[name][7:] - full[name][7:]).max() < 1e-9, name
+    with pytest.raises(ValueError, match="unit robot has no row of status OK"):
+        path.write_text(path.read_text().splitlines()[0] + "\n")
+        robot_estimator().resume(path, 0.1)
 
 
 def test_reading_drops_a_partial_last_row_and_rejects_a_malformed_one(tmp_path):
@@ -135,6 +166,11 @@ def test_reading_drops_a_partial_last_row_and_rejects_a_malformed_one(tmp_path):
     assert truncated and time.tolist() == [0.0, 0.1]
     assert signals["u.x_m"].tolist() == [1.5, math.inf] and signals["u.status"].tolist() == [0, 2]
     assert signals["u.status"].dtype.kind == "i"
+    with RunLog(path, ["u.x_m", "u.status"], append=True) as log:  # continuing cuts the partial row off
+        log.row(0.2, [-2.0, 0])
+    assert path.read_text().splitlines()[-2:] == ["0.1,inf,2", "0.2,-2.0,0"]
+    with pytest.raises(ValueError, match="its header is not time_s and the 1 columns"):
+        RunLog(path, ["u.x_m"], append=True)
     path.write_text("time_s,u.x_m\n0.0,1.0,2.0\n")
     with pytest.raises(ValueError, match="line 2: 3 fields, the header has 2"):
         read_signals(path)
@@ -296,7 +332,7 @@ from test_cosim_faults import FAULTS, Q_B, ROBOT_FILE, SAMPLES, STOP_S, q_b, tip
 
 fmu, out = sys.argv[1], Path(sys.argv[2])
 
-def run(name, on_fault, faults):
+def master(on_fault, faults):
     m = Master(0.01, on_fault=on_fault)
     m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
     m.add_fmu("estimator", fmu)
@@ -308,12 +344,19 @@ def run(name, on_fault, faults):
     m.connect("robot", "estimator")
     for (unit, input_), injection in faults.items():
         m.inject(unit, input_, injection)
-    r = m.run(0.0, STOP_S, log=out / f"{name}.csv")
+    return m
+
+def run(name, on_fault, faults):
+    r = master(on_fault, faults).run(0.0, STOP_S, log=out / f"{name}.csv")
     np.savez(out / f"{name}.npz", time=r.time, **r.signals)
     return {"completed": r.completed, "faults": [[f.time, f.unit, f.call, f.status, f.reason, f.action] for f in r.faults]}
 
-print(json.dumps({"reference": run("reference", "stop", {}), "continued": run("continued", "continue", FAULTS),
-                  "stopped": run("stopped", "stop", FAULTS)}))
+runs = {"reference": run("reference", "stop", {}), "continued": run("continued", "continue", FAULTS),
+        "stopped": run("stopped", "stop", FAULTS)}
+for suffix in (".csv", ".events.jsonl"):  # resume a copy of the stopped run without its faults
+    (out / f"resumed{suffix}").write_bytes((out / f"stopped{suffix}").read_bytes())
+master("stop", {}).resume(out / "resumed.csv", STOP_S)
+print(json.dumps(runs))
 """
 
 
@@ -371,3 +414,13 @@ def test_long_fmu_run_reports_every_injected_fault_and_resumes_from_the_last_goo
     assert not stopped.completed and len(stopped.time) == 51 and stopped.time[-1] == pytest.approx(0.5)
     assert [(round(f.time, 6), f.unit, f.action) for f in stopped.faults] == [(0.5, "estimator", "stopped")]
     assert all(np.array_equal(stopped[n], reference[n][:51]) for n in stopped.signals)
+
+    resumed = CosimResult.read_csv(tmp_path / "resumed.csv")  # the stopped run continued from t = 0.5 s
+    assert resumed.completed and np.allclose(resumed.time, reference["time"], rtol=0, atol=1e-12)
+    assert [(round(f.time, 6), f.unit) for f in resumed.faults] == [(0.5, "estimator")]  # the one that stopped it
+    assert [e["event"] for e in read_events(events_path(tmp_path / "resumed.csv")) if e["event"] != "message"] == [
+        "start", "fault", "end", "resume", "end"]
+    for name in stopped.signals:
+        assert np.array_equal(resumed[name][:51], stopped[name]), name
+        if not name.endswith("residual_norm"):  # a misfit near 0 (1e-7 reading_std), not a physical value
+            assert np.abs(resumed[name][51:] - reference[name][51:]).max() < 1e-8, name

@@ -22,8 +22,9 @@ are evaluated at ``t``); the outputs it produces are logged at ``t + h``, togeth
 
 ``run(..., log="out/run.csv")`` streams the log to disk as the run goes (:mod:`ctr_fmu.cosim.runlog`):
 one flushed CSV row per communication point, and the faults and log lines in ``out/run.events.jsonl``
-as they happen; :meth:`CosimResult.read_csv` reads a run back, also one that stopped or was killed.
-:meth:`Master.inject` puts faults into a unit's inputs (:mod:`ctr_fmu.cosim.injection`).
+as they happen; :meth:`CosimResult.read_csv` reads a run back, also one that stopped or was killed,
+and :meth:`Master.resume` continues it from its last row. :meth:`Master.inject` puts faults into a
+unit's inputs (:mod:`ctr_fmu.cosim.injection`).
 """
 
 from __future__ import annotations
@@ -366,6 +367,37 @@ class Master:
 
         ``log`` (a path ``.../run.csv``): stream the log there as the run goes, and the run's
         start, messages, faults and end to ``.../run.events.jsonl`` (:mod:`ctr_fmu.cosim.runlog`)."""
+        return self._run(start_time, stop_time, log, None)
+
+    def resume(self, log, stop_time: float) -> CosimResult:
+        """Continue the run logged in ``log`` (its signals CSV; e.g. a run that stopped on a fault or
+        was killed) from its last row to ``stop_time``, appending to the CSV and its events file
+        (a ``resume`` event, then as in :meth:`run`). Returns the whole run, read back from the log.
+
+        This master must be set up as the logged one (the same units and so the same columns; its
+        signals and injections may differ, e.g. without the fault that stopped the run). What is
+        restored is what the log holds: every unit is initialised at the last row's time with the
+        inputs logged in its last row of status OK (those its logged outputs solve: in a row where
+        its step was discarded they are held from there), so its initial, cold-started solve finds
+        its last good state again, to solver tolerance for a unit whose state the inputs determine
+        (the quasi-static units). The units' internal warm-start state is not restored: a pythonfmu
+        FMU cannot save it (``canGetAndSetFMUstate`` is false)."""
+        previous = CosimResult.read_csv(log)
+        columns = self._columns()
+        if list(previous.signals) != [f"{u.name}.{n or 'status'}" for u, n in columns]:
+            raise ValueError(f"{log}: its columns are not those of this master's units")
+        initial = {}
+        for u in self.units.values():
+            good = np.flatnonzero(previous[f"{u.name}.status"] == OK)
+            if not len(good):
+                raise ValueError(f"{log}: unit {u.name} has no row of status OK to resume from")
+            initial[u.name] = {n: previous[f"{u.name}.{n}"][good[-1]].item() for v, n in columns
+                               if v is u and n is not None and u.ports[n].causality == "input"}
+        self._run(float(previous.time[-1]), stop_time, log, initial)
+        return CosimResult.read_csv(log)
+
+    def _run(self, start_time: float, stop_time: float, log, initial: dict | None) -> CosimResult:
+        """:meth:`run`, or with ``initial`` (unit -> input -> value) the second half of :meth:`resume`."""
         if self._used:
             raise RuntimeError("a Master runs once: its units are freed at the end of run()")
         self._used = True
@@ -379,10 +411,10 @@ class Master:
         times, rows, completed = [], [], False
         try:
             if log is not None:
-                self._log = RunLog(log, names)
-                self._log.event("start", **self._configuration(start_time, stop_time))
-            if self._initialize(start_time, stop_time):
-                self._log_row(start_time, columns, times, rows)
+                self._log = RunLog(log, names, append=initial is not None)
+                self._log.event("start" if initial is None else "resume", **self._configuration(start_time, stop_time))
+            if self._initialize(start_time, stop_time, initial or {}):
+                self._log_row(start_time, columns, times, rows, stream=initial is None)  # a resumed log has it
                 for k in range(n_steps):
                     if self._communication_step(start_time + k * self.step_size):
                         break
@@ -392,7 +424,7 @@ class Master:
         finally:
             self._free_all()
             if self._log is not None:
-                self._log.event("end", completed=completed, time_s=times[-1] if times else None, rows=len(times))
+                self._log.event("end", completed=completed, time_s=times[-1] if times else None, rows=self._log.rows)
                 self._log.close()
         for f in self._faults:
             _LOG.error("%s", f)
@@ -409,12 +441,12 @@ class Master:
                 columns += [(u, n) for n, p in u.ports.items() if p.causality == causality and p.type in LOGGED_TYPES]
         return columns
 
-    def _log_row(self, t: float, columns, times: list, rows: list) -> None:
-        """Record the communication point ``t`` in memory and, if streaming, on disk."""
+    def _log_row(self, t: float, columns, times: list, rows: list, stream: bool = True) -> None:
+        """Record the communication point ``t`` in memory and, if streaming (and ``stream``), on disk."""
         row = [u.status if n is None else u.applied[n] if n in u.applied else u.outputs[n] for u, n in columns]
         times.append(t)
         rows.append(row)
-        if self._log is not None:
+        if self._log is not None and stream:
             self._log.row(t, row)
 
     def _configuration(self, start_time: float, stop_time: float) -> dict:
@@ -432,9 +464,10 @@ class Master:
             self._log.event("fault", **fault.fields())
         return fault
 
-    def _initialize(self, start_time: float, stop_time: float) -> bool:
+    def _initialize(self, start_time: float, stop_time: float, initial: dict) -> bool:
         """The FMI 2 initialisation of every unit, in order: a unit's connected inputs come from the
-        units initialised before it (the others keep their start values). False after a fault."""
+        units initialised before it (the others keep their start values), unless ``initial`` (unit
+        -> input -> value) gives them. False after a fault."""
         self._now = start_time
         initialised = set()
         for u in self.units.values():
@@ -445,7 +478,7 @@ class Master:
                            lambda: u.slave.setupExperiment(startTime=start_time, stopTime=stop_time))
                 self._call(u, "set parameters", lambda: self._set(u, u.parameters))
                 self._call(u, "fmi2EnterInitializationMode", u.slave.enterInitializationMode)
-                inputs = self._inputs_for(u, start_time, initialised)
+                inputs = self._inputs_for(u, start_time, initialised) | initial.get(u.name, {})
                 self._call(u, "set inputs", lambda: self._set(u, inputs))
                 u.applied.update(inputs)
                 u.good_inputs.update(inputs)

@@ -10,8 +10,9 @@ A run logged to ``run.csv`` writes two files:
   integers (statuses, Booleans) as integers.
 * ``run.events.jsonl``: one JSON object a line, flushed as it happens: ``start`` (the run's
   configuration), ``message`` (every log line of a unit), ``fault`` (time, unit, call, status,
-  reason, action) and ``end`` (``completed``, last time). A file without ``end`` is a run that
-  never finished: the process died.
+  reason, action) and ``end`` (``completed``, last time, rows written). A file without ``end`` is
+  a run that never finished: the process died. A resumed run appends ``resume`` (its
+  configuration) and the rest to both files.
 
 :func:`read_signals` and :func:`read_events` read them back, dropping a last line that lacks its
 newline (an interrupted write) rather than returning half a row.
@@ -52,16 +53,27 @@ class RunLog:
     """Writer of a run's signals CSV (``columns`` after ``time_s``) and its events file.
 
     Use as a context manager, or call :meth:`close`. Every :meth:`row` and :meth:`event` is one
-    ``write`` followed by ``flush``.
+    ``write`` followed by ``flush``; ``rows`` counts the rows written. ``append=True`` continues
+    existing files (whose header must be ``columns``), cutting off a partial last line first.
     """
 
-    def __init__(self, csv_path, columns):
+    def __init__(self, csv_path, columns, *, append: bool = False):
         self.path = Path(csv_path)
         self.columns = tuple(columns)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._signals = self.path.open("w", newline="")
-        self._events = events_path(self.path).open("w")
-        self._put(self._signals, _csv_line(("time_s",) + self.columns))
+        self.rows = 0
+        header = _csv_line(("time_s",) + self.columns)
+        if append:
+            for path in (self.path, events_path(self.path)):
+                _drop_partial_line(path)
+            with self.path.open(newline="") as f:
+                if f.readline() != header:
+                    raise ValueError(f"{self.path}: its header is not time_s and the {len(self.columns)} columns given")
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._signals = self.path.open("a" if append else "w", newline="")
+        self._events = events_path(self.path).open("a" if append else "w")
+        if not append:
+            self._put(self._signals, header)
 
     @staticmethod
     def _put(stream, text: str) -> None:
@@ -74,6 +86,7 @@ class RunLog:
         if len(values) != len(self.columns):
             raise ValueError(f"a row of {len(values)} values for {len(self.columns)} columns")
         self._put(self._signals, _csv_line([_text(time)] + [_text(v) for v in values]))
+        self.rows += 1
 
     def event(self, kind: str, **fields) -> None:
         """One line ``{"event": kind, **fields}`` (NaN written as JSON's extension ``NaN``)."""
@@ -88,6 +101,15 @@ class RunLog:
 
     def __exit__(self, *exc):
         self.close()
+
+
+def _drop_partial_line(path: Path) -> None:
+    """Cut ``path`` after its last newline (an interrupted write leaves a line without one)."""
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data):
+        with path.open("r+b") as f:
+            f.truncate(end)
 
 
 def _complete_lines(path: Path) -> tuple[list[str], bool]:
