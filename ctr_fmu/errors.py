@@ -5,6 +5,8 @@ field and the range it must lie in, so that a caller (or a co-simulation log) ca
 was wrong.
 """
 
+import operator
+
 
 class InvalidInputError(ValueError):
     """An input value outside its valid range.
@@ -26,11 +28,30 @@ class InvalidInputError(ValueError):
 
 
 def check_finite(field: str, value: float) -> float:
-    """Return ``float(value)`` or raise naming ``field`` if it is NaN, infinite or not a number."""
+    """Return ``float(value)`` or raise naming ``field`` if it is NaN, infinite or not a number
+    (a boolean is not a number here: ``true`` in a file is a mistake, not 1)."""
     try:
+        if isinstance(value, bool):
+            raise TypeError
         v = float(value)
     except (TypeError, ValueError):
         raise InvalidInputError(field, value, "a real number") from None
     if v != v or v in (float("inf"), float("-inf")):
         raise InvalidInputError(field, value, "finite (not NaN or infinite)")
     return v
+
+
+def check_solver_limits(tol: float, max_iter: int, max_time: float) -> None:
+    """A clear error unless ``tol > 0`` is finite, ``max_iter >= 1`` is an integer and
+    ``max_time > 0`` s is finite: with a NaN tolerance nothing converges, with a NaN time limit
+    there is none."""
+    if not check_finite("tol", tol) > 0:
+        raise InvalidInputError("tol", tol, "> 0")
+    try:
+        n = -1 if isinstance(max_iter, bool) else operator.index(max_iter)
+    except TypeError:
+        n = -1
+    if n < 1:
+        raise InvalidInputError("max_iter", max_iter, "an integer >= 1")
+    if not check_finite("max_time", max_time) > 0:
+        raise InvalidInputError("max_time", max_time, "> 0 s")

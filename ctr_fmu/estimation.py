@@ -31,9 +31,9 @@ import scipy.linalg
 
 from . import newton
 from .equilibrium import Equilibrium
-from .errors import InvalidInputError
+from .errors import InvalidInputError, check_solver_limits
 from .forward import TOL, _gravity_key, forward, make_equilibrium, solve_shape, static_model, stiffness_scale
-from .residual import StaticModel, check_vector
+from .residual import StaticModel, check_frame, check_variant, check_vector
 from .robot import Robot, validate_q_b
 
 METHODS = ("lm", "summed")
@@ -47,6 +47,8 @@ TRACK_ITERATIONS = 8  # iterations of the unsafeguarded warm tracking step
 STEP_TOL = 1e-10  # relative size of the last force step at convergence
 OBSERVABILITY_LIMIT = 1e8
 MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
+MULTISTART_NEAR = 1.0  # N: then along every force direction, both ways
+MULTISTART_FAR = 3.0  # N: then along the two stronger directions, both ways
 MULTISTART_ITERATIONS = 40  # iteration budget of each extra start
 EXACT_FIT = 1e-6  # weighted misfit below which the readings are reproduced (noise-free data)
 RESTORE_TOL = 1e-3  # restoration tolerance near the optimum, relative to the forward tolerance
@@ -218,6 +220,7 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
     """
     if method not in METHODS:
         raise InvalidInputError("method", method, f"one of {METHODS}")
+    check_solver_limits(tol, max_iter, max_time)
     q_b = validate_q_b(robot, q_b)
     tau_b = check_vector("tau_b", tau_b, 4)
     sigma = _readings_std(reading_std)
@@ -268,16 +271,24 @@ def _start_and_solve(model, q_b, q_s0, F0, tau_b, sigma, tol, max_iter, left):
 
 
 def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
-    """Cold start: Levenberg-Marquardt from the unloaded state and from equilibria loaded along the
-    readings' weakest force direction; the smallest misfit wins.
+    """Cold start: Levenberg-Marquardt from the unloaded state, then (until one fits the readings
+    exactly) from equilibria loaded along the readings' weakest force direction, along every
+    direction by ``MULTISTART_NEAR`` and along the two stronger ones by ``MULTISTART_FAR``; the
+    smallest misfit wins.
 
     Far from the unloaded state (large follower loads) the misfit has spurious local minima along
     the force direction the readings see least; starting on both sides of it finds the basin of
-    the true solution. Returns the best solution and the forces of the other consistent ones.
+    the true solution. Some robots (non-coplanar precurvatures, straight proximal parts) also
+    have spurious minima within a few reading_std of fitting, next to the unloaded state, along
+    the other directions (found by ``python -m ctr_fmu.campaign``: noise-free readings, a cold
+    estimate 0.45-4.2 N off that called itself unique); the near and far starts find the true
+    basin there. Returns the best solution and the forces of the other consistent ones.
     """
     t0 = time.perf_counter()
-    weak = np.linalg.svd(_sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2][-1]
-    starts = [np.zeros(3)] + [c * weak for c in MULTISTART_FORCES]
+    directions = np.linalg.svd(_sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2]
+    starts = ([np.zeros(3)] + [c * directions[-1] for c in MULTISTART_FORCES]
+              + [c * v for v in directions for c in (-MULTISTART_NEAR, MULTISTART_NEAR)]
+              + [c * v for v in directions[:2] for c in (-MULTISTART_FAR, MULTISTART_FAR)])
     results, total = [], 0
     with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
         for k, F0 in enumerate(starts):
@@ -488,6 +499,15 @@ class EstimatorTracker:
                  reading_std=None, gravity=None, initial=None):
         if method not in METHODS:
             raise InvalidInputError("method", method, f"one of {METHODS}")
+        check_frame(frame)
+        check_variant(variant)
+        _readings_std(reading_std)
+        if gravity is not None:
+            check_vector("gravity", gravity, 3)
+        if not (initial is None or isinstance(initial, (Estimate, Equilibrium))):
+            raise InvalidInputError("initial", type(initial).__name__, "an Estimate, an Equilibrium or None")
+        if initial is not None and (initial.equilibrium if isinstance(initial, Estimate) else initial).robot != robot:
+            raise InvalidInputError("initial", "(a state of another robot)", "a state of the same robot and discretisation")
         self.robot = robot
         self.method = method
         self.frame = frame

@@ -20,10 +20,10 @@ from dataclasses import replace
 import numpy as np
 
 from .equilibrium import Equilibrium
-from .errors import InvalidInputError
+from .errors import InvalidInputError, check_finite, check_solver_limits
 from .forward import forward
 from .residual import check_vector
-from .robot import Robot, validate_q_b
+from .robot import MIN_GUIDE_SECTION, Robot, validate_q_b
 
 SECTION_MARGIN = 2e-3  # m: minimum length of S3 and S4, and of the guide parts S1 and S2
 ROTATION_LENGTH = 0.05  # m: a base rotation of 1 rad weighs as a 50 mm insertion in the norm
@@ -53,6 +53,9 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
     ``max_time`` (s, checked between iterations and handed to every forward solve).
     """
     t0 = time.perf_counter()
+    check_solver_limits(tol, max_iter, max_time)
+    if not check_finite("margin", margin) >= MIN_GUIDE_SECTION:
+        raise InvalidInputError("margin", margin, f">= {MIN_GUIDE_SECTION:g} m (the shortest feasible guide section)")
     target = check_vector("target_position", target_position, 3)
     force = check_vector("tip_force", tip_force, 3)
     grav = np.zeros(3) if gravity is None else check_vector("gravity", gravity, 3)

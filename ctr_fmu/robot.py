@@ -20,7 +20,7 @@ from math import cos, pi, sin
 
 import numpy as np
 
-from .errors import InvalidInputError
+from .errors import InvalidInputError, check_finite
 
 SECTION_NAMES = ("S1", "S2", "S3", "S4")
 MAX_BASIS_ORDER = 8
@@ -164,15 +164,18 @@ def _four(value, name) -> tuple[int, int, int, int]:
         raise InvalidInputError(f"discretisation.{name}", value, "an int or 4 ints (S1..S4)")
     out = []
     for k, v in enumerate(value):
-        if isinstance(v, bool) or int(v) != v:
+        try:
+            ok = not isinstance(v, (bool, str)) and int(v) == v
+        except (TypeError, ValueError, OverflowError):
+            ok = False
+        if not ok:
             raise InvalidInputError(f"discretisation.{name}[{k}]", v, "an integer")
         out.append(int(v))
     return tuple(out)
 
 
 def _check_range(name, value, lo, hi, lo_open=False, hi_open=False):
-    if not np.isfinite(value):
-        raise InvalidInputError(name, value, "finite")
+    value = check_finite(name, value)
     bad_lo = value <= lo if lo_open else value < lo
     bad_hi = value >= hi if hi_open else value > hi
     if bad_lo or bad_hi:
@@ -183,8 +186,10 @@ def _check_range(name, value, lo, hi, lo_open=False, hi_open=False):
 
 def validate_robot(robot: Robot) -> None:
     """Reject non-physical robots with an error naming the field (SI names) and its valid range."""
-    if len(robot.tubes) != 2:
-        raise InvalidInputError("tubes", len(robot.tubes), "exactly 2 tubes (outer, inner)")
+    if not isinstance(robot.tubes, tuple) or len(robot.tubes) != 2 or not all(isinstance(t, Tube) for t in robot.tubes):
+        raise InvalidInputError("tubes", robot.tubes, "a tuple of 2 Tubes (outer, inner)")
+    if not isinstance(robot.discretisation, Discretisation):
+        raise InvalidInputError("discretisation", robot.discretisation, "a Discretisation")
     for j, t in enumerate(robot.tubes):
         p = f"tube[{j}]"
         _check_range(f"{p}.length", t.length, 0.0, 10.0, lo_open=True)
@@ -217,6 +222,8 @@ def validate_robot(robot: Robot) -> None:
 
     if d.basis not in BASES:
         raise InvalidInputError("discretisation.basis", d.basis, f"one of {sorted(BASES)}")
+    _four(d.basis_order, "basis_order")
+    _four(d.steps, "steps")
     for k in range(4):
         _check_range(f"discretisation.basis_order[{k}] ({SECTION_NAMES[k]})", d.basis_order[k], 0, MAX_BASIS_ORDER)
         _check_range(f"discretisation.steps[{k}] ({SECTION_NAMES[k]})", d.steps[k], 1, MAX_STEPS)
@@ -236,7 +243,12 @@ def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
     and S2 must be at least ``MIN_GUIDE_SECTION`` long: at zero length their torsion coordinates
     drop out of the equations and the insertion forces would be undetermined.
     """
-    q = np.asarray(q_b, dtype=float)
+    if not isinstance(robot, Robot):
+        raise InvalidInputError("robot", type(robot).__name__, "a ctr_fmu.Robot (e.g. from ctr_fmu.load_robot)")
+    try:
+        q = np.asarray(q_b, dtype=float)
+    except (TypeError, ValueError):
+        raise InvalidInputError(name, q_b, "an array of 4 values [D1 m, D2 m, a1 rad, a2 rad]") from None
     if q.shape != (4,):
         raise InvalidInputError(name, np.shape(q_b), "an array of 4 values [D1 m, D2 m, a1 rad, a2 rad]")
     for k in range(4):
