@@ -35,17 +35,23 @@ def tip_force(t):
     return [0.1 * math.sin(5 * t), -0.05 + 0.1 * t, 0.03]
 
 
-def robot_estimator(on_fault="continue", trajectory=q_b):
-    """Robot component -> estimator component on ``trajectory``, both in the local frame."""
+def robot_estimator(on_fault="continue", trajectory=q_b, estimator_fmu=None, faults=None):
+    """Robot component -> estimator component (or ``estimator_fmu``) on ``trajectory``, both in the
+    local frame, with ``faults`` ((unit, input) -> Injection) injected."""
     m = Master(0.01, on_fault=on_fault)
     m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
-    m.add_component("estimator", Component(EstimatorUnit(ROBOT_FILE, SAMPLES)))
+    if estimator_fmu is None:
+        m.add_component("estimator", Component(EstimatorUnit(ROBOT_FILE, SAMPLES)))
+    else:
+        m.add_fmu("estimator", estimator_fmu)
     for j, name in enumerate(Q_B):
         m.set_input("robot", name, lambda t, j=j: trajectory(t)[j])
         m.set_input("estimator", name, lambda t, j=j: trajectory(t)[j])
     for j, c in enumerate("xyz"):
         m.set_input("robot", f"tip_force_{c}_N", lambda t, j=j: tip_force(t)[j])
     m.connect("robot", "estimator")
+    for (unit, name), injection in (faults or {}).items():
+        m.inject(unit, name, injection)
     return m
 
 
@@ -115,7 +121,7 @@ def test_a_killed_run_leaves_every_completed_row_readable_and_can_be_resumed(tmp
     from its last row, the run goes on as if never killed (to solver tolerance)."""
     path = tmp_path / "run.csv"
     done = subprocess.run([sys.executable, "-c", _KILLED, str(path), str(MODELS.parent / "tests")],
-                          capture_output=True, text=True, timeout=120, cwd=MODELS.parent)
+                          check=False, capture_output=True, text=True, timeout=120, cwd=MODELS.parent)
     assert done.returncode == -9, done.stderr
     killed = CosimResult.read_csv(path)
     assert not killed.completed and killed.time == pytest.approx([0.0, 0.01, 0.02, 0.03, 0.04, 0.05])
@@ -327,24 +333,10 @@ import json, sys
 from pathlib import Path
 import numpy as np
 sys.path.insert(0, sys.argv[3])
-from ctr_fmu.cosim import Component, Master, RobotUnit
-from test_cosim_faults import FAULTS, Q_B, ROBOT_FILE, SAMPLES, STOP_S, q_b, tip_force
+from test_cosim_faults import FAULTS, STOP_S, robot_estimator
 
 fmu, out = sys.argv[1], Path(sys.argv[2])
-
-def master(on_fault, faults):
-    m = Master(0.01, on_fault=on_fault)
-    m.add_component("robot", Component(RobotUnit(ROBOT_FILE, SAMPLES)))
-    m.add_fmu("estimator", fmu)
-    for j, input_ in enumerate(Q_B):
-        m.set_input("robot", input_, lambda t, j=j: q_b(t)[j])
-        m.set_input("estimator", input_, lambda t, j=j: q_b(t)[j])
-    for j, c in enumerate("xyz"):
-        m.set_input("robot", f"tip_force_{c}_N", lambda t, j=j: tip_force(t)[j])
-    m.connect("robot", "estimator")
-    for (unit, input_), injection in faults.items():
-        m.inject(unit, input_, injection)
-    return m
+master = lambda on_fault, faults: robot_estimator(on_fault, estimator_fmu=fmu, faults=faults)
 
 def run(name, on_fault, faults):
     r = master(on_fault, faults).run(0.0, STOP_S, log=out / f"{name}.csv")
@@ -371,7 +363,7 @@ def test_long_fmu_run_reports_every_injected_fault_and_resumes_from_the_last_goo
     equals the in-memory log; outside the faulty rows the outputs equal a fault-free run; with
     on_fault="stop" the log ends at the first fault. In a child process (a crash fails the test)."""
     done = subprocess.run([sys.executable, "-c", _LONG_RUN, str(estimator_fmu), str(tmp_path), str(MODELS.parent / "tests")],
-                          capture_output=True, text=True, timeout=300, cwd=MODELS.parent)
+                          check=False, capture_output=True, text=True, timeout=300, cwd=MODELS.parent)
     assert done.returncode == 0, done.stderr
     runs = json.loads(done.stdout.splitlines()[-1])
     assert runs["reference"] == {"completed": True, "faults": []}
