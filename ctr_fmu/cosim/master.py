@@ -110,8 +110,8 @@ class CosimResult:
         faults and end of the run to the events file next to it (the files a streamed run writes)."""
         names = list(self.signals)
         with RunLog(path, names) as log:
-            for k, t in enumerate(self.time):
-                log.row(t, [self.signals[n][k] for n in names])
+            for t, *row in zip(self.time.tolist(), *(self.signals[n].tolist() for n in names)):
+                log.row(t, row)
             for t, unit, status, text in self.messages:
                 log.event("message", time_s=t, unit=unit, status=status, text=text)
             for fault in self.faults:

@@ -37,7 +37,11 @@ def events_path(csv_path) -> Path:
 
 
 def _text(value) -> str:
-    """An integer (bool, int, numpy integer) as an integer, anything else as ``repr(float)``."""
+    """A float as ``repr`` (the shortest text that reads back to it), an integer (bool, int, numpy
+    integer) as an integer, anything else as ``repr(float)``. Floats are checked first: they are
+    nearly every value of a row."""
+    if type(value) is float:
+        return repr(value)
     if isinstance(value, (bool, int, np.integer, np.bool_)):
         return str(int(value))
     return repr(float(value))
@@ -85,7 +89,8 @@ class RunLog:
         values = list(values)
         if len(values) != len(self.columns):
             raise ValueError(f"a row of {len(values)} values for {len(self.columns)} columns")
-        self._put(self._signals, _csv_line([_text(time)] + [_text(v) for v in values]))
+        # numbers need no CSV quoting: a plain join is a tenth of the csv module's cost here
+        self._put(self._signals, ",".join([_text(time)] + [_text(v) for v in values]) + "\n")
         self.rows += 1
 
     def event(self, kind: str, **fields) -> None:
