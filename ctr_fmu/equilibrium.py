@@ -20,6 +20,12 @@ class Equilibrium:
     at the orifice (x along insertion). ``residual_norm`` is the 2-norm of the shape rows divided
     by ``EI1 + EI2`` (an integrated curvature error, rad). ``converged`` is False whenever that
     norm did not reach the tolerance: such a result is reported, never hidden.
+
+    ``load_factor`` is the fraction of the requested load (tip force and gravity) reached in
+    equilibrium: 1.0 for a converged solve. A failed solve keeps the last converged state of its
+    load ramp in ``last_good`` (``None`` if even the unloaded state failed, ``load_factor`` 0.0):
+    an equilibrium of ``load_factor`` times the requested load, whose ``tip_force`` and
+    ``gravity`` are those scaled loads.
     """
 
     robot: Robot
@@ -39,6 +45,8 @@ class Equilibrium:
     message: str = ""
     frames: np.ndarray = field(default=None, repr=False)
     shape_jacobian: np.ndarray = field(default=None, repr=False)
+    load_factor: float = 1.0
+    last_good: "Equilibrium | None" = field(default=None, repr=False)
 
     @property
     def q(self) -> np.ndarray:
@@ -92,4 +100,5 @@ class Equilibrium:
             "converged": bool(self.converged),
             "residual_norm": self.residual_norm,
             "iterations": int(self.iterations),
+            "load_factor": float(self.load_factor),
         }

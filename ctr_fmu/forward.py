@@ -8,6 +8,7 @@ secant predictor, warm start and step-size control (note 6.5).
 
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import lru_cache
 
 import numpy as np
@@ -102,7 +103,8 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     ``guess`` may be a previous :class:`Equilibrium` (warm start, reusing its Jacobian) or a
     vector of shape coordinates. Without a guess, or if the warm start fails, the load is ramped
     from the unloaded state. The result has ``converged=False`` and its residual if no solution
-    within ``tol`` was found.
+    within ``tol`` was found; then ``load_factor`` says how much of the load the ramp carried in
+    equilibrium and ``last_good`` is that equilibrium (:class:`Equilibrium`).
     """
     q_b = validate_q_b(robot, q_b)
     force = check_vector("tip_force", tip_force, 3)
@@ -120,10 +122,17 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     result = None
     if x0 is not None:
         result = attempt(1.0, x0, B)
-    if result is None or not result.converged:
-        result = _ramp(attempt, unloaded_guess(robot, q_b), B,
-                       lambda lam, x: model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :])
-    return _equilibrium(model, robot, q_b, force, frame, variant, result, total["it"])
+    if result is not None and result.converged:
+        return _equilibrium(model, q_b, force, result, total["it"])
+    result, lam, good = _ramp(attempt, unloaded_guess(robot, q_b),
+                              lambda lam, x: model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :])
+    eq = _equilibrium(model, q_b, force, result, total["it"])
+    if result.converged:
+        return eq
+    last_good = None
+    if good is not None:
+        last_good = _equilibrium(model, q_b, force, good, total["it"], load_factor=lam)
+    return replace(eq, load_factor=lam, last_good=last_good)
 
 
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
@@ -141,51 +150,60 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
                         jacobian=jacobian, max_time=max_time)
 
 
-def _ramp(attempt, x_start, B, exact_jacobian):
-    """Continuation in the load factor from 0 to 1 with secant predictor and step control."""
+def _ramp(attempt, x_start, exact_jacobian):
+    """Continuation in the load factor from 0 to 1 with secant predictor and step control.
+
+    Returns ``(result, lam, good)``: the last attempt, the load factor reached and the Newton
+    result converged there (``None`` if the unloaded state failed, then ``lam = 0``).
+    """
     r = attempt(0.0, x_start, None)
     if not r.converged:
         r.message = "unloaded state: " + r.message
-        return r
-    lam, x, B = 0.0, r.x, r.jacobian
+        return r, 0.0, None
+    lam, good = 0.0, r
     lam_prev, x_prev = None, None
     step = 1.0
     while lam < 1.0:
         target = min(1.0, lam + step)
+        x = good.x
         x0 = x if lam_prev is None else x + (target - lam) / (lam - lam_prev) * (x - x_prev)
-        r = attempt(target, x0, B)
+        r = attempt(target, x0, good.jacobian)
         if r.converged:
             lam_prev, x_prev = lam, x
-            lam, x, B = target, r.x, r.jacobian
+            lam, good = target, r
             if r.iterations <= 6:
                 step = min(2.0 * step, 1.0)
         else:
             step *= 0.25
             if step < MIN_RAMP_STEP:
                 sv = np.linalg.svd(exact_jacobian(lam, x), compute_uv=False)
-                r.message = (f"load ramping stalled at load factor {lam:.4f} ({r.message}); the shape "
+                r.message = (f"converged up to {100 * lam:.1f} % of the load (load factor {lam:.4f}; that "
+                             f"equilibrium is in last_good), then load ramping stalled ({r.message}); the shape "
                              f"Jacobian there has condition number {sv[0] / sv[-1]:.3g}, growing near a "
                              "limit point or bifurcation of the equilibrium path")
-                return r
-    return r
+                return r, lam, good
+    return r, lam, good
 
 
-def _equilibrium(model: StaticModel, robot, q_b, force, frame, variant, result, iterations) -> Equilibrium:
+def _equilibrium(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:
     q = np.concatenate([q_b, result.x])
-    ev = model.evaluate(q, force)
+    ev = model.evaluate(q, force, load_factor)
     return make_equilibrium(model, q_b, result.x, force, ev, result.converged, result.norm, iterations,
-                            result.message, result.jacobian)
+                            result.message, result.jacobian, load_factor=load_factor)
 
 
 def make_equilibrium(model: StaticModel, q_b, q_s, force, ev, converged, norm, iterations, message,
-                     shape_jacobian=None) -> Equilibrium:
-    """An :class:`Equilibrium` from an evaluation of the residual at the solved state."""
+                     shape_jacobian=None, *, load_factor: float = 1.0) -> Equilibrium:
+    """An :class:`Equilibrium` from an evaluation of the residual at the solved state; the state
+    carries ``load_factor`` times the tip force ``force`` and the model's gravity (``ev`` must
+    have been evaluated with that load scale)."""
     R = ev.R
     g = ev.g_tip
     return Equilibrium(
         robot=model.robot, q_b=np.array(q_b, dtype=float), q_s=np.array(q_s, dtype=float),
-        tip_force=np.array(force, dtype=float), frame=model.frame, variant=model.variant,
-        gravity=model.gravity.copy(), tau_b=np.array([-R[0], -R[1], R[2], R[3]]),
+        tip_force=load_factor * np.array(force, dtype=float), frame=model.frame, variant=model.variant,
+        gravity=load_factor * model.gravity, tau_b=np.array([-R[0], -R[1], R[2], R[3]]),
         tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
         converged=bool(converged and np.isfinite(R).all()), residual_norm=float(norm),
-        iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian)
+        iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian,
+        load_factor=float(load_factor))

@@ -2,8 +2,11 @@
 
 Newton steps with the exact Jacobian, reused between iterations through Broyden's rank-one update
 while it keeps making progress, refreshed when it does not; a backtracking line search on
-``|F|^2`` guards every step. Iterations and wall time are bounded, and the result always says
-whether it converged and how small the residual got.
+``|F|^2`` guards every step. When even the exact Jacobian's step finds no descent, the
+minimum-norm (truncated SVD) step is tried before giving up: it leaves out the directions a nearly
+singular Jacobian cannot resolve (e.g. the higher coefficients of a section of nearly zero length).
+Iterations and wall time are bounded, and the result always says whether it converged and how small
+the residual got (a failure gives the Jacobian's condition number).
 """
 
 from __future__ import annotations
@@ -12,6 +15,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+
+
+MIN_NORM_RCOND = 1e-13
 
 
 @dataclass
@@ -51,24 +57,17 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             B = jac(x)
             n_jac += 1
             exact = True
-        step = _newton_step(B, f)
-        accepted = False
-        lam = 1.0
-        while step is not None and lam >= 1.0 / 64:
-            x_new = x + lam * step
-            f_new = fun(x_new)
-            norm_new = float(np.linalg.norm(f_new)) / scale
-            if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
-                accepted = True
-                break
-            if not exact:
-                break  # the approximate Jacobian misled us: refresh before backtracking
-            lam *= 0.5
+        accepted, x_new, f_new, norm_new = _line_search(fun, x, _newton_step(B, f), norm, scale, exact)
+        if not accepted and exact:
+            # a nearly singular Jacobian (e.g. a section of nearly zero length): the minimum-norm
+            # step leaves out the directions the Jacobian cannot resolve
+            step, cond = _min_norm_step(B, f)
+            accepted, x_new, f_new, norm_new = _line_search(fun, x, step, norm, scale, exact)
+            if not accepted:
+                return NewtonResult(x, f, B, False, norm, it, n_jac, "line search failed with the exact Jacobian "
+                                    f"(no descent; its condition number is {cond:.3g})")
         if not accepted:
-            if exact:
-                return NewtonResult(x, f, B, False, norm, it, n_jac,
-                                    "line search failed with the exact Jacobian (no descent)")
-            B = None  # recompute exactly and retry from the same point
+            B = None  # the approximate Jacobian misled us: recompute exactly and retry from the same point
             continue
         dx = x_new - x
         df = f_new - f
@@ -78,6 +77,33 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
         x, f, norm = x_new, f_new, norm_new
     return NewtonResult(x, f, B, norm <= tol, norm, max_iter, n_jac,
                         "converged" if norm <= tol else f"no convergence in {max_iter} iterations")
+
+
+def _line_search(fun, x, step, norm, scale, exact):
+    """Backtracking on ``|F|^2``: halving down to 1/64 with an exact Jacobian, the full step only
+    with an approximate one (it is refreshed instead).
+    Returns ``(accepted, x_new, f_new, norm_new)``."""
+    lam = 1.0
+    while step is not None and lam >= 1.0 / 64:
+        x_new = x + lam * step
+        f_new = fun(x_new)
+        norm_new = float(np.linalg.norm(f_new)) / scale
+        if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
+            return True, x_new, f_new, norm_new
+        if not exact:
+            break
+        lam *= 0.5
+    return False, None, None, None
+
+
+def _min_norm_step(B, f):
+    """Truncated-SVD step ``-B^+ f`` (singular values below ``MIN_NORM_RCOND`` times the largest
+    dropped) and the condition number of ``B``."""
+    U, sv, Vt = np.linalg.svd(B)
+    keep = sv > MIN_NORM_RCOND * sv[0]
+    step = -Vt[keep].T @ ((U[:, keep].T @ f) / sv[keep])
+    cond = sv[0] / sv[-1] if sv[-1] > 0 else float("inf")
+    return (step if np.all(np.isfinite(step)) else None), cond
 
 
 def _newton_step(B, f):
