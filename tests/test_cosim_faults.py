@@ -220,20 +220,27 @@ def test_an_injected_input_nobody_drives_returns_to_its_start_value():
     assert shift[:3] == pytest.approx([1e-5] * 3, abs=1e-15) and np.all(shift[3:] == 0)
 
 
-def test_cosim_command_injects_a_faults_file_and_streams_the_log(tmp_path, capsys):
-    """``ctr-fmu cosim --faults models/faults-palpate.toml --on-fault continue``: every fault of
-    the file reported at its time, the run completed, the log streamed, exit code 1."""
+def test_cosim_command_injects_a_faults_file_streams_the_log_and_resumes(tmp_path, capsys):
+    """``ctr-fmu cosim --faults models/faults-palpate.toml`` stops at the first fault (t = 0.2 s)
+    with its log written up to it; ``--resume --on-fault continue`` goes on from there through the
+    file's other faults, each reported at its time, to the end of the scenario."""
     from ctr_fmu.cli import main
 
-    assert main(["cosim", "--faults", str(MODELS / "faults-palpate.toml"), "--on-fault", "continue",
-                 "--out", str(tmp_path)]) == 1
+    faults = ["--faults", str(MODELS / "faults-palpate.toml"), "--out", str(tmp_path)]
+    assert main(["cosim", *faults]) == 1
+    stopped = CosimResult.read_csv(tmp_path / "palpate.csv")
+    assert not stopped.completed and len(stopped.time) == 21
+    assert [(round(f.time, 6), f.unit, f.action) for f in stopped.faults] == [(0.2, "estimator", "stopped")]
+    assert main(["cosim", *faults, "--resume", "--on-fault", "continue"]) == 1
     run = CosimResult.read_csv(tmp_path / "palpate.csv")
     assert run.completed and len(run.time) == 101
-    assert [(round(f.time, 6), f.unit) for f in run.faults] == [
+    assert [(round(f.time, 6), f.unit) for f in run.faults] == [(0.2, "estimator"),  # the stopped part's
         (0.2, "estimator"), (0.21, "estimator"), (0.35, "estimator"), (0.45, "estimator"),
         (0.55, "estimator"), (0.56, "estimator"), (0.57, "estimator"), (0.8, "robot")]
     out = capsys.readouterr()
     assert "rows without a discarded step" in out.out and "fault: t = 0.55 s, unit estimator" in out.err
+    assert main(["cosim", *faults, "--resume"]) == 2  # nothing left to run
+    assert "invalid stop_time = 1.0: must be > 1.0 s, where the run in" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("text, field", [

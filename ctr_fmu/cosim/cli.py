@@ -5,7 +5,8 @@
 the :class:`~ctr_fmu.cosim.master.Master`, streaming every logged signal to a CSV (and the faults
 and log lines to an events file) as it runs, then plots the true (robot input) against the
 estimated tip force to a PNG. ``--faults`` injects the faults of a faults file
-(``models/faults-palpate.toml``) into the units' inputs. Units are converted here, at the edge.
+(``models/faults-palpate.toml``) into the units' inputs; ``--resume`` continues a logged run from
+its last row (:meth:`~ctr_fmu.cosim.master.Master.resume`). Units are converted here, at the edge.
 """
 
 from __future__ import annotations
@@ -223,8 +224,8 @@ def cmd_build_fmu(args) -> int:
 
 @_reported
 def cmd_cosim(args) -> int:
-    """ctr-fmu cosim: run the scenario streaming <name>.csv and <name>.events.jsonl, plot <name>.png;
-    exit code 1 on a fault."""
+    """ctr-fmu cosim: run (or with --resume continue) the scenario streaming <name>.csv and
+    <name>.events.jsonl, plot <name>.png; exit code 1 on a fault."""
     scenario = load_scenario(args.scenario)
     if args.on_fault is not None:
         scenario = dataclasses.replace(scenario, on_fault=args.on_fault)
@@ -240,7 +241,9 @@ def cmd_cosim(args) -> int:
             for unit in ("robot", "estimator"):
                 build_fmu(unit, scenario.robot_file, fmu_dir, shape_samples=scenario.shape_samples)
         csv_path = out / f"{scenario.name}.csv"
-        result = scenario_master(scenario, fmu_dir, faults).run(0.0, scenario.stop_time, log=csv_path)
+        master = scenario_master(scenario, fmu_dir, faults)
+        result = (master.resume(csv_path, scenario.stop_time) if args.resume
+                  else master.run(0.0, scenario.stop_time, log=csv_path))
     face = "FMUs" if args.fmu else "Python components"
     png_path = plot_forces(result, out / f"{scenario.name}.png",
                            f"{scenario.name}: true vs estimated tip force ({scenario.algorithm}, {face})")
@@ -275,4 +278,6 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--fmu", action="store_true", help="build and run the robot and estimator as FMUs")
     p.add_argument("--faults", help="faults file (TOML, [[fault]] tables) to inject into the units' inputs")
     p.add_argument("--on-fault", choices=FAULT_POLICIES, help="override the scenario's on_fault (stop or continue)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run logged in <out>/<name>.csv (e.g. stopped by a fault) from its last row")
     p.set_defaults(func=cmd_cosim)

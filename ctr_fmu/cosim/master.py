@@ -393,7 +393,10 @@ class Master:
                 raise ValueError(f"{log}: unit {u.name} has no row of status OK to resume from")
             initial[u.name] = {n: previous[f"{u.name}.{n}"][good[-1]].item() for v, n in columns
                                if v is u and n is not None and u.ports[n].causality == "input"}
-        self._run(float(previous.time[-1]), stop_time, log, initial)
+        last = float(previous.time[-1])
+        if not last < stop_time - 1e-9:
+            raise InvalidInputError("stop_time", stop_time, f"> {last!r} s, where the run in {log} ended")
+        self._run(last, stop_time, log, initial)
         return CosimResult.read_csv(log)
 
     def _run(self, start_time: float, stop_time: float, log, initial: dict | None) -> CosimResult:
