@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 
 import ctr_fmu
-from ctr_fmu.cosim import Component, CosimResult, EstimatorUnit, Master, RobotUnit
+from ctr_fmu.cosim import Component, CosimResult, EstimatorUnit, Injection, Master, RobotUnit
 from ctr_fmu.cosim.components import DISCARD, OK
-from ctr_fmu.cosim.injection import Injection
 from ctr_fmu.cosim.runlog import RunLog, events_path, read_events, read_signals
 from ctr_fmu.cosim.variables import Variable, VariableTable
 
