@@ -39,11 +39,11 @@ def main(samples: int = 50, repeats: int = 3) -> None:
     runs = {"memory": [], "streamed": []}
     with tempfile.TemporaryDirectory() as tmp:
         for _ in range(repeats):
-            for kind in runs:
+            for kind, times in runs.items():
                 m = robot_estimator(samples)
                 t0 = time.perf_counter()
                 result = m.run(0.0, 1.0, log=None if kind == "memory" else Path(tmp) / "run.csv")
-                runs[kind].append(time.perf_counter() - t0)
+                times.append(time.perf_counter() - t0)
         names = list(result.signals)
         rows = [list(r) for r in zip(*(result[n].tolist() for n in names))]
         row_costs = []
