@@ -102,9 +102,11 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
 
     ``guess`` may be a previous :class:`Equilibrium` (warm start, reusing its Jacobian) or a
     vector of shape coordinates. Without a guess, or if the warm start fails, the load is ramped
-    from the unloaded state. The result has ``converged=False`` and its residual if no solution
-    within ``tol`` was found; then ``load_factor`` says how much of the load the ramp carried in
-    equilibrium and ``last_good`` is that equilibrium (:class:`Equilibrium`).
+    from the unloaded state; if Newton cannot find a stable one from :func:`unloaded_guess`, it is
+    reached by rotating the bases from their torsion-free alignment (:func:`aligned`). The result
+    has ``converged=False`` and its residual if no solution within ``tol`` was found; then
+    ``load_factor`` says how much of the load the ramp carried in equilibrium and ``last_good``
+    is that equilibrium (:class:`Equilibrium`).
     """
     q_b = validate_q_b(robot, q_b)
     force = check_vector("tip_force", tip_force, 3)
@@ -113,10 +115,13 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     cols = model.shape_cols
     total = {"it": 0}
 
-    def attempt(lam, x0, B):
-        r = solve_shape(model, q_b, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=max_time)
+    def attempt(lam, x0, B, at=q_b):
+        r = solve_shape(model, at, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=max_time)
         total["it"] += r.iterations
         return r
+
+    def exact_jacobian(lam, x, at=q_b):
+        return model.jacobian(np.concatenate([at, x]), force, cols, lam)[4:, :]
 
     x0, B = _guess_vector(robot, guess, n)
     result = None
@@ -124,15 +129,67 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         result = attempt(1.0, x0, B)
     if result is not None and result.converged:
         return _equilibrium(model, q_b, force, result, total["it"])
-    result, lam, good = _ramp(attempt, unloaded_guess(robot, q_b),
-                              lambda lam, x: model.jacobian(np.concatenate([q_b, x]), force, cols, lam)[4:, :])
+    def rotate(start):
+        from .quasistatic import follow  # built on this module
+
+        return follow(robot, np.array([start, q_b]), np.zeros(3), frame=frame, variant=variant, tol=tol,
+                      max_iter=max_iter, max_time=max_time)
+
+    result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, variant == "energy", rotate), 0.0, None
+    if result.converged:
+        result, lam, good = _ramp(attempt, result, exact_jacobian)
     eq = _equilibrium(model, q_b, force, result, total["it"])
     if result.converged:
         return eq
     last_good = None
     if good is not None:
         last_good = _equilibrium(model, q_b, force, good, total["it"], load_factor=lam)
+        eq = replace(eq, message=eq.message + f"; last_good holds the equilibrium at {100 * lam:.1f} % of the load")
     return replace(eq, load_factor=lam, last_good=last_good)
+
+
+def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, check_stability: bool, rotate) -> newton.NewtonResult:
+    """The unloaded equilibrium: Newton from :func:`unloaded_guess`; if that fails, or (energy
+    variant, bases not aligned) converges to an unstable state (e.g. near the planar state of
+    opposed precurvatures), the branch reached by ``rotate(start)``: following the base rotation
+    quasi-statically from the alignment ``start`` (:func:`aligned`) to ``q_b``."""
+    r = attempt(0.0, unloaded_guess(robot, q_b), None)
+    start = aligned(robot, q_b)
+    at_alignment = abs(start[3] - q_b[3]) < 1e-12  # the guess is exact there
+    if at_alignment or (r.converged and not (check_stability and _unstable(exact_jacobian(0.0, r.x)))):
+        if not r.converged:
+            r.message = "unloaded state: " + r.message
+        return r
+    path = rotate(start)
+    if path.completed:
+        return attempt(0.0, path.equilibria[-1].q_s, None)
+    if r.converged:
+        r.message = f"converged to an unstable unloaded state (rotating the bases from their alignment: {path.message})"
+        return r
+    r.message = f"unloaded state: {r.message}; rotating the bases from their torsion-free alignment: {path.message}"
+    return r
+
+
+def _unstable(H: np.ndarray) -> bool:
+    """``True`` if the symmetric part of the Hessian ``H`` is not positive (semi)definite: a
+    non-positive diagonal entry, or a negative eigenvalue of the Jacobi-scaled matrix."""
+    d = np.diag(H)
+    if np.any(d <= 0.0):
+        return True
+    s = 1.0 / np.sqrt(d)
+    return bool(np.linalg.eigvalsh(0.5 * (H + H.T) * s[:, None] * s[None, :])[0] < -1e-8)
+
+
+def aligned(robot: Robot, q_b: np.ndarray) -> np.ndarray:
+    """``q_b`` with ``a2`` moved to the torsion-free relative rotation nearest to ``a2 - a1``:
+    ``a2 - a1 = phi1 - phi2 + 2 pi k`` (``phi`` the precurvature planes), where the bending planes
+    coincide and :func:`unloaded_guess` is the exact unloaded state. Rotating the bases from there
+    the shortest way (at most pi) stays on the branch that is stable at the alignment."""
+    a0 = robot.outer.precurvature.plane_angle - robot.inner.precurvature.plane_angle
+    d = q_b[3] - q_b[2] - a0
+    out = np.array(q_b, dtype=float)
+    out[3] -= d - 2.0 * np.pi * np.round(d / (2.0 * np.pi))
+    return out
 
 
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
@@ -150,16 +207,15 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
                         jacobian=jacobian, max_time=max_time)
 
 
-def _ramp(attempt, x_start, exact_jacobian):
-    """Continuation in the load factor from 0 to 1 with secant predictor and step control.
+def _ramp(attempt, start, exact_jacobian, what: str = "load"):
+    """Continuation in a factor ``lam`` (of the load, or along a path) from 0 to 1 with secant
+    predictor and step control; ``attempt(lam, x0, B)`` solves at ``lam``, ``start`` is the
+    converged solution at 0.
 
-    Returns ``(result, lam, good)``: the last attempt, the load factor reached and the Newton
-    result converged there (``None`` if the unloaded state failed, then ``lam = 0``).
+    Returns ``(result, lam, good)``: the last attempt, the factor reached and the Newton result
+    converged there.
     """
-    r = attempt(0.0, x_start, None)
-    if not r.converged:
-        r.message = "unloaded state: " + r.message
-        return r, 0.0, None
+    r = start
     lam, good = 0.0, r
     lam_prev, x_prev = None, None
     step = 1.0
@@ -177,10 +233,9 @@ def _ramp(attempt, x_start, exact_jacobian):
             step *= 0.25
             if step < MIN_RAMP_STEP:
                 sv = np.linalg.svd(exact_jacobian(lam, x), compute_uv=False)
-                r.message = (f"converged up to {100 * lam:.1f} % of the load (load factor {lam:.4f}; that "
-                             f"equilibrium is in last_good), then load ramping stalled ({r.message}); the shape "
-                             f"Jacobian there has condition number {sv[0] / sv[-1]:.3g}, growing near a "
-                             "limit point or bifurcation of the equilibrium path")
+                r.message = (f"converged up to {100 * lam:.1f} % of the {what} (factor {lam:.4f}), then the "
+                             f"continuation stalled ({r.message}); the shape Jacobian there has condition number "
+                             f"{sv[0] / sv[-1]:.3g}, growing near a limit point or bifurcation of the equilibrium path")
                 return r, lam, good
     return r, lam, good
 

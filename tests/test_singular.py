@@ -6,7 +6,7 @@ import pytest
 from scipy.optimize import brentq
 
 import ctr_fmu
-from ctr_fmu.forward import MIN_RAMP_STEP, stiffness_scale
+from ctr_fmu.forward import MIN_RAMP_STEP, stiffness_scale, unloaded_guess
 from ctr_fmu.residual import StaticModel
 from ctr_fmu.stiffness import stiffness
 
@@ -55,13 +55,17 @@ def test_stiffness_ratio_vanishes_at_the_classical_bifurcation(order, rel):
     k_crit = classical_critical_curvature(constant_curvature_robot(1.0), 0.04, 0.08)
 
     def ratio(kappa):
-        eq = ctr_fmu.forward(constant_curvature_robot(kappa, order), q_b, [0, 0, 0])
-        assert eq.converged and np.allclose(eq.tip_position[2], 0.0, atol=1e-12)  # planar
+        r = constant_curvature_robot(kappa, order)
+        eq = ctr_fmu.forward(r, q_b, [0, 0, 0], guess=unloaded_guess(r, np.array(q_b)))  # the planar state
+        assert eq.converged and np.allclose(eq.tip_position[2], 0.0, atol=1e-12)
         st = stiffness(eq)
         assert st.conservative and st.stable == (st.stiffness_ratio > 0)
         return st.stiffness_ratio
 
     assert ratio(0.9 * k_crit) > 0.05 and ratio(1.1 * k_crit) < -0.05
+    # a cold solve does not return the unstable planar state: it rotates the bases from alignment
+    cold = ctr_fmu.forward(constant_curvature_robot(1.1 * k_crit, order), q_b, [0, 0, 0])
+    assert cold.converged and abs(cold.tip_position[2]) > 1e-3 and stiffness(cold).stable
     assert brentq(ratio, 0.9 * k_crit, 1.1 * k_crit, xtol=1e-10) == pytest.approx(k_crit, rel=rel)
 
 
@@ -101,3 +105,15 @@ def test_guide_section_shrinking_to_the_feasible_bound_is_continuous(robot, sect
     if order == 1:
         assert sc.material_condition > 1e3 * sa.material_condition
     assert sc.singular_ratio == pytest.approx(sa.singular_ratio, rel=1e-3)
+
+
+@pytest.mark.parametrize("a2", [2.5, 3.0, -3.2])
+def test_cold_solve_at_large_relative_rotation_is_the_stable_branch_from_alignment(robot, a2):
+    """Newton from the torsion-free guess fails (2.3-2.85 rad) or lands on an unstable state
+    (2.9-3.35 rad); the cold solve then follows the rotation the shortest way from the aligned bases."""
+    q_b = [0.04, 0.08, 0.0, a2]
+    cold = ctr_fmu.forward(robot, q_b, [0, 0, 0])
+    a_start = 2 * np.pi * round(a2 / (2 * np.pi))  # the nearest alignment (-2 pi for -3.2)
+    tracked = ctr_fmu.follow(robot, np.array([[0.04, 0.08, 0.0, a] for a in np.linspace(a_start, a2, 12)]))
+    assert cold.converged and tracked.completed and stiffness(cold).stable
+    assert np.allclose(cold.tip_position, tracked.equilibria[-1].tip_position, atol=1e-10)
