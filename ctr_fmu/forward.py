@@ -207,16 +207,15 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
                         jacobian=jacobian, max_time=max_time)
 
 
-def _ramp(attempt, start, exact_jacobian, what: str = "load"):
-    """Continuation in a factor ``lam`` (of the load, or along a path) from 0 to 1 with secant
-    predictor and step control; ``attempt(lam, x0, B)`` solves at ``lam``, ``start`` is the
-    converged solution at 0.
+def _ramp(attempt, start, exact_jacobian):
+    """Continuation in the load factor ``lam`` from 0 to 1 with secant predictor and step control;
+    ``attempt(lam, x0, B)`` solves at ``lam``, ``start`` is the converged unloaded solution.
 
     Returns ``(result, lam, good)``: the last attempt, the factor reached and the Newton result
     converged there.
     """
-    r = start
-    lam, good = 0.0, r
+    r = good = start
+    lam = 0.0
     lam_prev, x_prev = None, None
     step = 1.0
     while lam < 1.0:
@@ -233,7 +232,7 @@ def _ramp(attempt, start, exact_jacobian, what: str = "load"):
             step *= 0.25
             if step < MIN_RAMP_STEP:
                 sv = np.linalg.svd(exact_jacobian(lam, x), compute_uv=False)
-                r.message = (f"converged up to {100 * lam:.1f} % of the {what} (factor {lam:.4f}), then the "
+                r.message = (f"converged up to {100 * lam:.1f} % of the load (load factor {lam:.4f}), then the "
                              f"continuation stalled ({r.message}); the shape Jacobian there has condition number "
                              f"{sv[0] / sv[-1]:.3g}, growing near a limit point or bifurcation of the equilibrium path")
                 return r, lam, good
