@@ -167,28 +167,46 @@ class _Serial:
 def cmd_tune(args):
     from .force_control import design_force_loop
 
-    d = design_force_loop(args.stiffness_n_per_mm * 1e3, args.ts_ms * 1e-3, args.kp_gain, args.ki_gain)
+    gains = {k: v for k, v in (("kp_gain", args.kp_gain), ("ki_gain", args.ki_gain)) if v is not None}
+    if args.scenario is None:
+        d = design_force_loop(args.stiffness_n_per_mm * 1e3, args.ts_ms * 1e-3, **gains)
+    else:  # the design stage 3 of the scenario runs: navigation and perception first, on the model
+        from .scenario import plan_control, run
+
+        job, per, _ = run(args.scenario, control=False, progress=lambda line: print(line, file=sys.stderr))
+        if per is None:
+            print("error: no contact in the scenario: nothing to tune on", file=sys.stderr)
+            return 1
+        base = plan_control(job, per).design
+        d = design_force_loop(base.k_eff, base.Ts, **{"kp_gain": base.kp_gain, "ki_gain": base.ki_gain, **gains})
+        print(f"scenario {job.cfg.name}: stiffness identified at the start of the path, step {base.Ts * 1e3:g} ms")
     print(d.summary())
     return 0 if d.stable else 1
 
 
 def cmd_scenario(args):
+    import time
+
     from .plotting import plot_perception, plot_tracking
-    from .scenario import run
+    from .scenario import run, summary
 
     out = Path(args.out)
+    progress = (lambda line: print(line, file=sys.stderr)) if args.json else print
+    t0 = time.perf_counter()
     try:
-        job, per, track = run(args.scenario, out=out, plant=args.plant, fmu=args.fmu)
+        job, per, track = run(args.scenario, out=out, plant=args.plant, fmu=args.fmu, progress=progress)
     except RuntimeError as exc:  # a stage that cannot go on says why, with no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 1
-    if per is None:
-        return 1
-    plot_perception(job, per, out / "perception.png")
-    plot_tracking(track, out / "tracking.png")
-    print(f"logs written to {out}/{job.cfg.name}.csv and {job.cfg.name}-control.csv, figures to "
-          f"{out}/perception.png (Fig. 5) and {out}/tracking.png (Fig. 6)")
-    return 0
+    wall = time.perf_counter() - t0
+    if per is not None:
+        plot_perception(job, per, out / "perception.png")
+        plot_tracking(track, out / "tracking.png")
+        progress(f"logs written to {out}/{job.cfg.name}.csv and {job.cfg.name}-control.csv, figures to "
+                 f"{out}/perception.png (Fig. 5) and {out}/tracking.png (Fig. 6); {wall:.1f} s")
+    if args.json:
+        print(json.dumps(summary(job, per, track, wall), indent=2))
+    return 0 if per is not None else 1
 
 
 def cmd_bench(args):
@@ -250,8 +268,13 @@ def build_parser():
     p.add_argument("--stiffness-n-per-mm", type=float, default=0.03,
                    help="effective contact stiffness seen by the normal command (robot and tissue in series)")
     p.add_argument("--ts-ms", type=float, default=10.0, help="communication step")
-    p.add_argument("--kp-gain", type=float, default=0.1, help="k_eff Kp (dimensionless loop gain)")
-    p.add_argument("--ki-gain", type=float, default=0.3, help="k_eff Ki Ts (dimensionless loop gain)")
+    p.add_argument("--kp-gain", type=float, default=None, help="k_eff Kp (dimensionless loop gain; default 0.1 "
+                   "or the scenario's control.kp_gain)")
+    p.add_argument("--ki-gain", type=float, default=None, help="k_eff Ki Ts (dimensionless loop gain; default 0.3 "
+                   "or the scenario's control.ki_gain)")
+    p.add_argument("--scenario", default=None, metavar="FILE.toml",
+                   help="design on the stiffness the scenario's stage 3 identifies (runs navigation and perception "
+                        "first; --stiffness-n-per-mm and --ts-ms are then taken from it)")
     p.set_defaults(func=cmd_tune)
 
     p = sub.add_parser("scenario", help="the seed's intervention: navigation until contact, palpation, perception")
@@ -260,6 +283,7 @@ def build_parser():
     p.add_argument("--plant", choices=("gvs", "rigid-link"), default="gvs",
                    help="the robot in the loop: the GVS model, or the Pinocchio rigid-link model")
     p.add_argument("--fmu", action="store_true", help="run the estimator of the control loop as a built FMI 2.0 FMU")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")

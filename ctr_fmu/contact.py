@@ -15,6 +15,7 @@ import numpy as np
 
 from . import newton
 from .equilibrium import Equilibrium
+from .errors import InvalidInputError
 from .forward import TOL, _gravity_key, forward, make_equilibrium, static_model, stiffness_scale
 from .robot import Robot, validate_q_b
 
@@ -30,6 +31,33 @@ def sphere_force_jacobian(sphere, tip) -> np.ndarray:
     P = sphere.field(s)
     dP = sum(i * a * s ** (i - 1) for i, a in enumerate(sphere.coefficients, start=1))
     return -dP * np.outer(n, n) + P / D * (np.eye(3) - np.outer(n, n))
+
+
+def tip_compliance(eq: Equilibrium) -> np.ndarray:
+    """``d r_tip / d F`` (3 x 3, m/N) at a spatial-frame equilibrium, q_b fixed: by the implicit
+    function theorem on the shape rows, ``-R_tip J_tip,lin,s A_s^-1 B_s`` with ``A_s = dR_s/dq_s``
+    and ``B_s = dR_s/dF``."""
+    if eq.frame != "spatial":
+        raise InvalidInputError("eq.frame", eq.frame, "'spatial' (a dead tip force)")
+    model = static_model(eq.robot, "spatial", eq.variant, _gravity_key(eq.gravity if eq.gravity.any() else None))
+    ev = model.evaluate(eq.q, eq.tip_force)
+    A = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[4:]
+    B = model.force_jacobian(ev)[4:]
+    return -(ev.g_tip[:3, :3] @ ev.J_tip[3:, 4:]) @ np.linalg.solve(A, B)
+
+
+def contact_stiffness_margin(eq: Equilibrium, sphere) -> float:
+    """Smallest eigenvalue (N/m) of ``K = C^-1 - dF/dr``, the tip stiffness of robot and sphere
+    together (``C``: :func:`tip_compliance`; ``dF/dr``: :func:`sphere_force_jacobian`).
+
+    The radial field is conservative (``F = -grad V``), so the contact equilibrium is statically
+    stable iff the Hessian of the total potential is positive definite, i.e. (the robot alone being
+    stable) iff ``K`` is: negative means a tip displacement is amplified and the tip slips over the
+    frictionless sphere. The field's tangential part ``P / D`` is destabilising: pressing ``F_n``
+    on a sphere needs a lateral robot tip stiffness above ``F_n / D`` in every tangential direction.
+    """
+    K = np.linalg.inv(tip_compliance(eq)) - sphere_force_jacobian(sphere, eq.tip_position)
+    return float(np.linalg.eigvalsh(0.5 * (K + K.T))[0])
 
 
 def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = "energy", gravity=None,

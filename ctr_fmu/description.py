@@ -20,6 +20,10 @@ File layout (see ``models/table1.toml``)::
     basis_order = [1, 1, 1, 1]             # per section S1..S4
     steps = [4, 6, 24, 12]                 # per section S1..S4
     nominal_d_mm = [40.0, 80.0]            # centring of the bases only
+
+A file may start from another one in the same directory: ``extends = "table1.toml"`` takes that
+file's contents, then this file's keys replace them (tables key by key, ``[[tube]]`` as a whole),
+e.g. the same tubes with another discretisation (``models/table1-cubic.toml``).
 """
 
 from __future__ import annotations
@@ -126,6 +130,34 @@ def read_toml(path, what: str = "robot file") -> dict:
         raise InvalidInputError(what, str(path), f"valid TOML ({exc})") from None
 
 
+def robot_files(path) -> list[Path]:
+    """The robot file and every file it extends, in that order (what a package of it must hold)."""
+    files = [Path(path)]
+    while True:
+        base = read_toml(files[-1]).get("extends")
+        if base is None:
+            return files
+        if not isinstance(base, str) or Path(base).name != base:
+            raise InvalidInputError(f"extends (in {files[-1].name})", base, "the name of a robot file in the same directory")
+        nxt = files[-1].parent / base
+        if nxt.resolve() in {f.resolve() for f in files}:
+            raise InvalidInputError(f"extends (in {files[-1].name})", base, "a file that does not extend this one again")
+        files.append(nxt)
+
+
+def _merged(files: list[Path]) -> dict:
+    """The contents of ``files[0]`` on top of the files it extends (see the module docstring)."""
+    data: dict = {}
+    for f in reversed(files):
+        for key, value in read_toml(f).items():
+            if isinstance(value, dict) and isinstance(data.get(key), dict):
+                data[key] = {**data[key], **value}
+            elif key != "extends":
+                data[key] = value
+    return data
+
+
 def load_robot(path) -> Robot:
-    """Read a robot description file (TOML, unit-suffixed keys) and validate every field."""
-    return robot_from_dict(read_toml(path), name=Path(path).stem)
+    """Read a robot description file (TOML, unit-suffixed keys, optionally ``extends``) and validate
+    every field."""
+    return robot_from_dict(_merged(robot_files(path)), name=Path(path).stem)

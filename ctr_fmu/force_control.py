@@ -37,6 +37,16 @@ class ForceLoopDesign:
     sensitivity_peak: float  # max |1/(1+L)|
 
     @property
+    def kp_gain(self) -> float:
+        """``k_eff Kp``, the dimensionless proportional loop gain."""
+        return self.k_eff * self.Kp
+
+    @property
+    def ki_gain(self) -> float:
+        """``k_eff Ki Ts``, the dimensionless integral loop gain."""
+        return self.k_eff * self.Ki * self.Ts
+
+    @property
     def stable(self) -> bool:
         return bool(np.all(np.abs(self.poles) < 1.0))
 

@@ -145,8 +145,9 @@ class HybridControllerUnit(Unit):
 
 
 def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
-                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0, estimator_fmu=None) -> Master:
-    """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link") -> estimator, Gauss-Seidel
+                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0, estimator_fmu=None,
+                  links: int = 100) -> Master:
+    """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link" with ``links`` links) -> estimator, Gauss-Seidel
     with step ``design.Ts``. ``estimator_fmu``: the path of a built ``CtrEstimator.fmu`` to use
     instead of the in-process estimator component."""
     robot = load_robot(robot_file)
@@ -154,7 +155,7 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
                                                                  perceived.coefficients, path, design, start_ik)))
     unit = (ContactRobotUnit(robot_file, true_sphere, start_plant, reading_std, seed) if plant == "gvs"
-            else RigidLinkContactRobotUnit(robot_file, true_sphere, reading_std=reading_std, seed=seed))
+            else RigidLinkContactRobotUnit(robot_file, true_sphere, links, start_plant.tip_force, reading_std, seed))
     m.add_component("robot", Component(unit))
     if estimator_fmu is None:
         m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
@@ -179,7 +180,7 @@ def identify_stiffness(robot, sphere, perceived_ctrl: HybridControllerUnit, eq, 
         target = perceived_ctrl.centre + D * n
         sol = inverse_kinematics(robot, target, perceived_ctrl.field_magnitude(perceived_ctrl.radius - D) * n, guess=eq,
                                  frame="spatial")
-        plant = forward_in_contact(robot, sol.q_b, sphere)
+        plant = forward_in_contact(robot, sol.q_b, sphere, guess=sol)  # the branch the command aims at
         forces.append(float(plant.tip_force @ n))
     return (forces[1] - forces[0]) / step
 
@@ -189,62 +190,70 @@ class RigidLinkContactPlant:
     """The Pinocchio rigid-link model (``reference/rigid_link.py``) pressing on the true sphere: a
     robot the estimator and the controller were not built from.
 
-    The contact ``F = f_env(r_tip(F))`` is solved by quasi-Newton iterations on F whose Jacobian
-    ``I - (df/dr)(dr/dF)`` takes the tip compliance ``dr/dF`` from the GVS model (the two models
-    agree to ~1e-6 m, so it is an excellent approximation; the fixed point itself is the
-    rigid-link model's).
+    The contact ``g(F) = F - f_env(r_tip(F)) = 0`` (spatial tip force ``F``, eq. 20) is solved by
+    Newton iterations on F with the Jacobian ``I - (df/dr) C``, where the tip compliance
+    ``C = dr/dF`` is the GVS model's (:func:`ctr_fmu.contact.tip_compliance`; the two models agree
+    to ~1e-5 m, so the iteration converges fast; the fixed point itself is the rigid-link model's),
+    with backtracking on ``|g|`` (the contact law is one-sided). Every rigid-link solve is warm
+    started from the last one; the base loads are computed once, at the solution.
     """
 
-    def __init__(self, robot, sphere: SoftSphere, links: int = 100, tol: float = 1e-10, max_iter: int = 20):
+    def __init__(self, robot, sphere: SoftSphere, links: int = 100, tol: float = 1e-10, max_iter: int = 30,
+                 force=None):
         self.robot, self.sphere, self.links, self.tol, self.max_iter = robot, sphere, links, tol, max_iter
-        self.force = np.zeros(3)
-        self.gvs = None
+        self.force = np.zeros(3) if force is None else np.array(force, dtype=float)
+        self.last = None  # the last rigid-link equilibrium (warm start)
+        self.gvs = None  # the GVS equilibrium whose compliance drives the iteration
 
     def solve(self, q_b):
+        """``(rigid-link result, contact force F (N, spatial), iterations)`` at base kinematics ``q_b``;
+        raises :class:`StepFailure` with ``|g|`` if the contact is not resolved."""
         from reference import rigid_link
 
-        from .contact import sphere_force_jacobian
+        from .contact import sphere_force_jacobian, tip_compliance
         from .forward import forward
 
-        def residual(F):
-            res = rigid_link.forward(self.robot, q_b, F, frame="spatial", links=self.links)
+        def residual(F, guess):
+            res = rigid_link.forward(self.robot, q_b, F, frame="spatial", links=self.links, guess=guess)
             if not res.converged:
-                raise StepFailure(f"rigid-link solve did not converge at F = {F}")
+                raise StepFailure(f"rigid-link solve did not converge at F = {F} N (|r| = {res.residual_norm:.3g})",
+                                  res.residual_norm)
             return res, F - self.sphere.force(res.tip_position)
 
         F = self.force.copy()
-        res, g = residual(F)
+        res, g = residual(F, self.last)
+        C = None
         for it in range(1, self.max_iter + 1):
             if np.linalg.norm(g) <= self.tol:
-                self.force = F
+                self.force, self.last = F, res
                 return res, F, it
-            self.gvs = forward(self.robot, q_b, F, frame="spatial", guess=self.gvs)
-            drdF = np.zeros((3, 3))
-            for j in range(3):
-                e = np.zeros(3)
-                e[j] = 1e-4
-                drdF[:, j] = (forward(self.robot, q_b, F + e, frame="spatial", guess=self.gvs).tip_position
-                              - self.gvs.tip_position) / 1e-4
-            step = -np.linalg.solve(np.eye(3) - sphere_force_jacobian(self.sphere, res.tip_position) @ drdF, g)
-            for _ in range(8):  # backtracking: the contact law is stiff and one-sided
-                res_n, g_n = residual(F + step)
+            if C is None:
+                self.gvs = forward(self.robot, q_b, F, frame="spatial", guess=self.gvs)
+                C = tip_compliance(self.gvs)
+            step = -np.linalg.solve(np.eye(3) - sphere_force_jacobian(self.sphere, res.tip_position) @ C, g)
+            for _ in range(12):
+                res_n, g_n = residual(F + step, res)
                 if np.linalg.norm(g_n) < np.linalg.norm(g):
                     break
                 step *= 0.5
+            else:
+                break
             F, res, g = F + step, res_n, g_n
-        raise StepFailure(f"rigid-link contact did not converge in {self.max_iter} iterations (|g| = {np.linalg.norm(g):.3g} N)")
+        raise StepFailure(f"rigid-link contact did not converge in {it} iterations (|g| = {np.linalg.norm(g):.3g} N)",
+                          float(np.linalg.norm(g)))
 
 
 class RigidLinkContactRobotUnit(ContactRobotUnit):
-    """:class:`ContactRobotUnit` with the rigid-link model as the plant."""
+    """:class:`ContactRobotUnit` with the rigid-link model as the plant; ``start``: the contact
+    force (N, spatial) to start the first contact iteration from."""
 
-    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100, reading_std=None, seed: int = 0):
+    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100, start=None, reading_std=None, seed: int = 0):
         super().__init__(robot_file, sphere, reading_std=reading_std, seed=seed)
-        self.links = links
+        self.links, self.start_force = links, start
 
     def _configure(self):
         super()._configure()
-        self.plant = RigidLinkContactPlant(self.robot, self.sphere, self.links)
+        self.plant = RigidLinkContactPlant(self.robot, self.sphere, self.links, force=self.start_force)
 
     def _solve(self, x):
         res, F, _ = self.plant.solve(np.array(x[:4]))

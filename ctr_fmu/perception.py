@@ -3,7 +3,9 @@
 * Centre: each palpation gives a radial line through the contact point along the estimated force
   (the field is radial, pointing out of the sphere). The centre is the least-squares intersection
   of all lines, ``min_c sum_i |(I - u_i u_i^T)(c - p_i)|^2``, i.e.
-  ``(sum_i P_i) c = sum_i P_i p_i`` with ``P_i = I - u_i u_i^T``.
+  ``(sum_i P_i) c = sum_i P_i p_i`` with ``P_i = I - u_i u_i^T``; optionally weighted,
+  ``min_c sum_i w_i |P_i (c - p_i)|^2`` (e.g. ``w_i = |F_i|^2``: a force error ``dF`` tilts a line by
+  ``~|dF| / |F_i|``, so strong contacts give the better lines).
 * Radius and force field (eq. 21): ``min_{R, a} sum_j (P_n(R - D_j) - |F_j|)^2`` over the contacts,
   ``D_j = |p_j - c|``, ``P_n(s) = sum_i a_i s^i`` (eq. 19). For a fixed R the problem is linear in
   ``a``; R is found by a bounded scalar search on the projected residual (variable projection).
@@ -35,19 +37,24 @@ class FieldFit:
     rms_force_error: float  # N
 
 
-def intersect_radial_lines(points, directions) -> CentreFit:
-    """Least-squares intersection of the lines ``p_i + t u_i`` (at least two, not all parallel)."""
+def intersect_radial_lines(points, directions, weights=None) -> CentreFit:
+    """Least-squares intersection of the lines ``p_i + t u_i`` (at least two, not all parallel),
+    with positive ``weights`` ``w_i`` (default 1)."""
     p = np.asarray(points, dtype=float)
     u = np.asarray(directions, dtype=float)
     if p.ndim != 2 or p.shape[1] != 3 or u.shape != p.shape or len(p) < 2:
         raise InvalidInputError("points/directions", p.shape, "two (k, 3) arrays with k >= 2")
+    w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (len(p),) or not np.all(np.isfinite(w) & (w > 0)):
+        raise InvalidInputError("weights", w.shape if w.shape != (len(p),) else "non-positive or non-finite",
+                                f"{len(p)} positive finite numbers")
     norms = np.linalg.norm(u, axis=1)
     if np.any(~np.isfinite(norms)) or np.any(norms == 0):
         raise InvalidInputError("directions", "zero or non-finite", "non-zero finite force directions")
     u = u / norms[:, None]
     P = np.eye(3)[None] - u[:, :, None] * u[:, None, :]
-    A = P.sum(axis=0)
-    b = np.einsum("kij,kj->i", P, p)
+    A = np.einsum("k,kij->ij", w, P)
+    b = np.einsum("k,kij,kj->i", w, P, p)
     cond = float(np.linalg.cond(A))
     c = np.linalg.lstsq(A, b, rcond=None)[0]
     d = np.einsum("kij,kj->ki", P, c[None] - p)

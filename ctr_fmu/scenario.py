@@ -61,6 +61,8 @@ class ScenarioConfig:
     period: float  # s
     control_step: float  # s
     duration: float  # s
+    loop_gains: tuple[float, float]  # k_eff Kp, k_eff Ki Ts (dimensionless, ctr_fmu.force_control)
+    rigid_link_links: int  # links of the rigid-link plant (``--plant rigid-link``)
 
 
 def _vectors(table, key, where, width, scale):
@@ -83,7 +85,7 @@ def load_scenario(path) -> ScenarioConfig:
     path = Path(path)
     data = read_toml(path, "scenario file")
     sp, nav, per = data.get("sphere", {}), data.get("navigation", {}), data.get("perception", {})
-    ctl = data.get("control", {})
+    ctl, plant = data.get("control", {}), data.get("plant", {})
     axes = np.radians(np.asarray(ctl.get("ellipse_semi_axes_deg", [np.nan, np.nan]), float))
     if axes.shape != (2,) or not np.all((axes > 0) & (axes < 1.2)):
         raise InvalidInputError("control.ellipse_semi_axes_deg", ctl.get("ellipse_semi_axes_deg"), "two angles in (0, 69) deg")
@@ -115,6 +117,8 @@ def load_scenario(path) -> ScenarioConfig:
         period=check_finite("control.period_s", ctl.get("period_s")),
         control_step=check_finite("control.step_s", ctl.get("step_s")),
         duration=check_finite("control.duration_s", ctl.get("duration_s")),
+        loop_gains=(check_finite("control.kp_gain", ctl.get("kp_gain", 0.1)), check_finite("control.ki_gain", ctl.get("ki_gain", 0.3))),
+        rigid_link_links=_int(plant, "rigid_link_links", "plant", 4) if "rigid_link_links" in plant else 100,
     )
 
 
@@ -162,6 +166,8 @@ class Perception:
     coefficients: np.ndarray
     lines: int
     centre_rms_distance: float
+    max_penetration: float  # m: the deepest contact, on the perceived sphere (the fitted range of eq. 21)
+    first_contact: np.ndarray  # m: the estimated tip where contact was detected
 
 
 class Intervention:
@@ -177,7 +183,7 @@ class Intervention:
         if plant == "rigid-link":
             from .hybrid import RigidLinkContactPlant
 
-            self._rigid = RigidLinkContactPlant(cfg.robot, cfg.sphere)
+            self._rigid = RigidLinkContactPlant(cfg.robot, cfg.sphere, cfg.rigid_link_links)
         self.rng = np.random.default_rng(cfg.noise_seed)
         self.plant = self._plant(cfg.start_q_b, None)
         self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None)
@@ -238,23 +244,25 @@ class Intervention:
                                    (p0 - n * self.cfg.palpation_depth + u * t1 + v * t2, True)):
                 q_target, _ = self.ik(target)
                 self.move_to(q_target, self.cfg.steps_per_move, "palpation")
-                e = self.estimate
-                if record and e.converged and np.linalg.norm(e.tip_force) > self.cfg.contact_threshold:
-                    contacts.append((e.equilibrium.tip_position.copy(), e.tip_force.copy()))
+                if record:  # every step of the press that sees contact: points and forces for eq. (21)
+                    contacts += [(r["est_tip"], r["est_force"]) for r in self.log.rows[-self.cfg.steps_per_move:]
+                                 if r["converged"] and np.linalg.norm(r["est_force"]) > self.cfg.contact_threshold]
         pts = np.array([c[0] for c in contacts])
         frc = np.array([c[1] for c in contacts])
-        centre = intersect_radial_lines(pts, frc)
+        centre = intersect_radial_lines(pts, frc, weights=np.sum(frc**2, axis=1))
         fit = fit_force_field(pts, frc, centre.centre, order=self.cfg.field_order)
         return Perception(centre=centre.centre, radius=fit.radius, coefficients=fit.coefficients,
-                          lines=len(pts), centre_rms_distance=centre.rms_distance)
+                          lines=len(pts), centre_rms_distance=centre.rms_distance,
+                          max_penetration=float(fit.radius - np.linalg.norm(pts - centre.centre, axis=1).min()),
+                          first_contact=p0)
 
 
 @dataclass(frozen=True)
 class Tracking:
-    """Stage 3 results: the master's log, the design, and the tracking errors."""
+    """Stage 3 results: the master's log, the plan (path, force-loop design, stability margin), and the tracking errors."""
 
     result: object  # ctr_fmu.cosim.master.CosimResult
-    design: object  # ctr_fmu.force_control.ForceLoopDesign
+    plan: ControlPlan
     desired: np.ndarray  # (k, 3) m: the path on the perceived sphere at the nominal distance
     actual: np.ndarray  # (k, 3) m: the true tip
     normal_force: np.ndarray  # (k,) N: true contact force along the path normal
@@ -262,52 +270,97 @@ class Tracking:
     rmse_force: float  # N
 
 
-def hybrid_control(job, per: Perception, fmu: bool = False) -> Tracking:
+@dataclass(frozen=True)
+class ControlPlan:
+    """What stage 3 starts from: the path on the perceived sphere, the controller's view of it
+    (``probe``: nominal distance, perceived field), the inverse-kinematics start of the path, the
+    force loop designed on the stiffness identified there, and the smallest contact stiffness
+    margin along the path (:func:`ctr_fmu.contact.contact_stiffness_margin`, N/m, at time
+    ``weakest_time``)."""
+
+    path: object  # ctr_fmu.hybrid.PathSpec
+    probe: object  # ctr_fmu.hybrid.HybridControllerUnit
+    start: Equilibrium
+    design: object  # ctr_fmu.force_control.ForceLoopDesign
+    stiffness_margin: float  # N/m
+    weakest_time: float  # s
+
+
+def plan_control(job, per: Perception, samples: int = 12) -> ControlPlan:
+    """The path around the first contact's normal, its start by constrained inverse kinematics with
+    the perceived field, the PI loop designed (python-control) on the series stiffness of robot and
+    perceived tissue identified on the model there, and the path checked for static stability at
+    ``samples`` points of one period (the robot's own knowledge only: model and perceived sphere).
+
+    Raises RuntimeError if the start is unreachable or the contact is statically unstable somewhere
+    on the path (the tip would slip off it on the frictionless sphere)."""
+    from .contact import contact_stiffness_margin
+    from .force_control import design_force_loop
+    from .hybrid import HybridControllerUnit, PathSpec, identify_stiffness
+
+    cfg = job.cfg
+    normal = (per.first_contact - per.centre) / np.linalg.norm(per.first_contact - per.centre)
+    path = PathSpec(normal=normal, semi_axes=cfg.ellipse_semi_axes, period=cfg.period, force=cfg.desired_force)
+    probe = HybridControllerUnit(cfg.robot, per.centre, per.radius, per.coefficients, path,
+                                 design_force_loop(1.0, cfg.control_step), job.plant)
+    perceived = SoftSphere(centre=tuple(per.centre), radius=per.radius, coefficients=tuple(per.coefficients[1:]))
+    D = probe.distance
+    points = []
+    eq = job.estimate.equilibrium
+    for t in np.linspace(0.0, cfg.period, samples, endpoint=False):
+        n = path.direction(t)
+        eq = inverse_kinematics(cfg.robot, per.centre + D * n, probe.field_magnitude(per.radius - D) * n, guess=eq,
+                                frame="spatial")
+        if not eq.converged:
+            raise RuntimeError(f"the path is not reachable at t = {t:.3g} s: {eq.message}")
+        points.append((t, eq, contact_stiffness_margin(eq, perceived)))
+    start = points[0][1]
+    t_min, _, margin = min(points, key=lambda p: p[2])
+    if margin <= 0.0:
+        raise RuntimeError(
+            f"the contact is statically unstable on the path at t = {t_min:.3g} s: the tip stiffness of robot and "
+            f"sphere together has a negative eigenvalue ({margin:.3g} N/m; the sphere's tangential stiffness is "
+            f"-{cfg.desired_force / D:.3g} N/m): the tip would slip off the path. Lower control.desired_force_n "
+            "or move the path")
+    design = design_force_loop(identify_stiffness(cfg.robot, perceived, probe, start), cfg.control_step, *cfg.loop_gains)
+    return ControlPlan(path=path, probe=probe, start=start, design=design, stiffness_margin=margin, weakest_time=t_min)
+
+
+def hybrid_control(job, per: Perception, fmu: bool = False, log=None) -> Tracking:
     """Stage 3 (seed IV-C): the hybrid controller closed around the co-simulated robot (master).
 
     ``fmu``: build the estimator as an FMI 2.0 FMU and run it in the loop (else the in-process
-    component, which computes the same numbers)."""
-    from .contact import forward_in_contact
-    from .force_control import design_force_loop
-    from .hybrid import HybridControllerUnit, PathSpec, hybrid_master, identify_stiffness
+    component, which computes the same numbers). ``log``: a CSV path the master streams every
+    signal to as the run goes (with its ``.events.jsonl``), complete up to a step that fails."""
+    from .hybrid import hybrid_master
 
     cfg = job.cfg
-    p0 = job.estimate.equilibrium.tip_position
-    path = PathSpec(normal=(p0 - per.centre) / np.linalg.norm(p0 - per.centre), semi_axes=cfg.ellipse_semi_axes,
-                    period=cfg.period, force=cfg.desired_force)
-    probe = HybridControllerUnit(cfg.robot, per.centre, per.radius, per.coefficients, path,
-                                 design_force_loop(1.0, cfg.control_step), job.plant)
-    n0 = path.direction(0.0)
-    D = probe.distance
-    start = inverse_kinematics(cfg.robot, per.centre + D * n0, probe.field_magnitude(per.radius - D) * n0,
-                               guess=job.estimate.equilibrium, frame="spatial")
-    if not start.converged:
-        raise RuntimeError(f"the start of the path is not reachable: {start.message}")
-    # the loop is designed on the model (the robot's knowledge), with the perceived sphere
-    perceived = SoftSphere(centre=tuple(per.centre), radius=per.radius, coefficients=tuple(per.coefficients[1:]))
-    design = design_force_loop(identify_stiffness(cfg.robot, perceived, probe, start), cfg.control_step)
-    # start from the palpation's last contact state: from the free state the contact solve can
-    # land on another, deeper equilibrium of the stiff sphere
-    plant0 = forward_in_contact(cfg.robot, start.q_b, cfg.sphere,
-                                guess=job.plant if isinstance(job.plant, Equilibrium) else job.estimate.equilibrium)
+    plan = plan_control(job, per)
+    path, probe, start, design = plan.path, plan.probe, plan.start, plan.design
+    # the robot moves quasi-statically from the last palpation to the start of the path, so the
+    # plant's contact state is the one continuity gives (contact equilibria are not unique: a
+    # solve from elsewhere can land on another one)
+    job.move_to(start.q_b, cfg.steps_per_move, "approach")
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_scenario_") as tmp:
         estimator_fmu = None
         if fmu:
             from .cosim.fmu import build_fmu
 
             estimator_fmu = build_fmu("estimator", cfg.robot_file, tmp, shape_samples=2)
-        master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, plant0, start, plant=job.plant_kind,
-                               reading_std=cfg.reading_std, seed=cfg.noise_seed + 1, estimator_fmu=estimator_fmu)
-        res = master.run(0.0, cfg.duration)
+        master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, job.plant, start, plant=job.plant_kind,
+                               reading_std=cfg.reading_std, seed=cfg.noise_seed + 1, estimator_fmu=estimator_fmu,
+                               links=cfg.rigid_link_links)
+        res = master.run(0.0, cfg.duration, log=log)
     if not res.completed:
-        raise RuntimeError(f"hybrid control stopped: {res.faults}")
+        where = f" (the log up to it: {log})" if log is not None else ""
+        raise RuntimeError(f"hybrid control stopped: {'; '.join(map(str, res.faults))}{where}")
     tip = np.stack([res[f"robot.tip_{c}_m"] for c in "xyz"], axis=1)
     force = np.stack([res[f"robot.contact_force_{c}_N"] for c in "xyz"], axis=1)
     dirs = np.array([path.direction(t) for t in res.time])
     desired = per.centre + probe.distance * dirs
     fn = np.einsum("ij,ij->i", force, dirs)
     k0 = 1  # the first row is the initial state, before the loop has acted
-    return Tracking(result=res, design=design, desired=desired, actual=tip, normal_force=fn,
+    return Tracking(result=res, plan=plan, desired=desired, actual=tip, normal_force=fn,
                     rmse_position=np.sqrt(np.mean((tip[k0:] - desired[k0:]) ** 2, axis=0)),
                     rmse_force=float(np.sqrt(np.mean((fn[k0:] - cfg.desired_force) ** 2))))
 
@@ -325,8 +378,9 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, p
     if not touched:
         progress("      no contact detected")
         return job, None, None
+    job.contact_step = len(job.log.rows)
     f = job.estimate.tip_force
-    progress(f"      contact detected at step {len(job.log.rows)}: |F_est| = {np.linalg.norm(f):.4f} N "
+    progress(f"      contact detected at step {job.contact_step}: |F_est| = {np.linalg.norm(f):.4f} N "
              f"(true {np.linalg.norm(job.plant.tip_force):.4f} N)")
     progress(f"[2/3] palpation: {len(cfg.palpation_offsets)} moves ...")
     per = job.palpate()
@@ -335,21 +389,53 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, p
              f"error {np.linalg.norm(per.centre - sp.centre) * 1e3:.4f} mm ({per.lines} radial lines)")
     progress(f"      radius  perceived {per.radius * 1e3:.4f} mm, true {sp.radius * 1e3:.4f} mm")
     progress(f"      field   perceived a = {np.array2string(per.coefficients, precision=4)}, "
-             f"true a = {np.array2string(np.concatenate([[0.0], sp.coefficients]), precision=4)}")
-    track = None
-    if control:
-        progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
-                 f"through the co-simulation master (estimator: {'FMU' if fmu else 'Python component'}) ...")
-        track = hybrid_control(job, per, fmu=fmu)
-        for line in track.design.summary().splitlines():
-            progress("      " + line)
-        r = track.rmse_position * 1e3
-        progress(f"      tracking RMSE x {r[0]:.4f} mm, y {r[1]:.4f} mm, z {r[2]:.4f} mm, normal force "
-                 f"{track.rmse_force:.5f} N (desired {cfg.desired_force:g} N)")
+             f"true a = {np.array2string(np.concatenate([[0.0], sp.coefficients]), precision=4)}; "
+             f"max |P - P_true| {field_error(per, sp) * 1e3:.3f} mN over the palpated 0-{per.max_penetration * 1e3:.2f} mm")
     if out is not None:
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         job.log.write_csv(out / f"{cfg.name}.csv")
-        if track is not None:
-            track.result.to_csv(out / f"{cfg.name}-control.csv")
+    track = None
+    if control:
+        progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
+                 f"through the co-simulation master (estimator: {'FMU' if fmu else 'Python component'}) ...")
+        track = hybrid_control(job, per, fmu=fmu, log=None if out is None else out / f"{cfg.name}-control.csv")
+        for line in track.plan.design.summary().splitlines():
+            progress("      " + line)
+        progress(f"      path         statically stable: smallest contact stiffness eigenvalue {track.plan.stiffness_margin:.3g} N/m "
+                 f"(t = {track.plan.weakest_time:.3g} s)")
+        r = track.rmse_position * 1e3
+        progress(f"      tracking RMSE x {r[0]:.4f} mm, y {r[1]:.4f} mm, z {r[2]:.4f} mm, normal force "
+                 f"{track.rmse_force:.5f} N (desired {cfg.desired_force:g} N)")
+        if out is not None:  # again, with the approach to the path's start
+            job.log.write_csv(out / f"{cfg.name}.csv")
     return job, per, track
+
+
+def field_error(per: Perception, sphere: SoftSphere, samples: int = 201) -> float:
+    """``max |P(s) - P_true(s)|`` (N) over the palpated penetrations ``0 <= s <= max_penetration``:
+    what the perceived field is good for (its coefficients alone are ill-conditioned: over a few mm
+    the monomials ``s, s^2, s^3`` are nearly collinear)."""
+    s = np.linspace(0.0, per.max_penetration, samples)
+    P = np.polynomial.polynomial.polyval
+    return float(np.abs(P(s, per.coefficients) - P(s, [0.0, *sphere.coefficients])).max())
+
+
+def summary(job, per: Perception | None, track: Tracking | None, wall_time: float) -> dict:
+    """The run in unit-suffixed keys (``ctr-fmu scenario --json``); None where a stage did not run."""
+    sp = job.cfg.sphere
+    out = {"scenario": job.cfg.name, "plant": job.plant_kind, "contact_detected_at_step": getattr(job, "contact_step", None),
+           "coefficients_true": [0.0, *sp.coefficients], "coefficients_unit": "N/m^i (a_0..a_n)"}
+    if per is not None:
+        out |= {"centre_error_mm": float(np.linalg.norm(per.centre - sp.centre) * 1e3),
+                "radius_error_mm": float(abs(per.radius - sp.radius) * 1e3),
+                "coefficients_estimated": per.coefficients.tolist(), "field_error_n": field_error(per, sp),
+                "palpated_depth_mm": per.max_penetration * 1e3, "radial_lines": per.lines}
+    if track is not None:
+        r = track.rmse_position * 1e3
+        out |= {"rmse_x_mm": float(r[0]), "rmse_y_mm": float(r[1]), "rmse_z_mm": float(r[2]),
+                "rmse_force_n": track.rmse_force, "desired_force_n": job.cfg.desired_force,
+                "closed_loop_poles_abs": np.abs(track.plan.design.poles).tolist(),
+                "gain_margin_db": float(20 * np.log10(track.plan.design.gain_margin)),
+                "phase_margin_deg": float(track.plan.design.phase_margin)}
+    return out | {"wall_time_s": float(wall_time)}

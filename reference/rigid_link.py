@@ -653,11 +653,12 @@ class RigidLinkResult:
     ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]`` (axial base forces positive toward the
     orifice, base torques about +x); ``energy`` = elastic energy ``E`` of (R4); ``residual_norm`` =
     ``|r| l / (EI1 + EI2)`` of (R7); ``iterations`` = Newton iterations including load continuation.
-    If not converged the fields hold the last iterate.
+    If not converged the fields hold the last iterate. ``tau_b`` is computed on first access (its
+    insertion forces (R9) cost as much as the solve; contact iterations on the tip force need only
+    the shape).
     """
 
     q_b: np.ndarray
-    tau_b: np.ndarray
     tip_position: np.ndarray
     tip_rotation: np.ndarray
     energy: float
@@ -667,6 +668,13 @@ class RigidLinkResult:
     links: int
     coordinates: np.ndarray = field(repr=False)
     _chain: Chain = field(repr=False, compare=False)
+    _dead_loads: tuple = field(repr=False, compare=False)  # (spatial tip force, gravity) at equilibrium
+
+    @cached_property
+    def tau_b(self) -> np.ndarray:
+        """``[tau_D1, tau_D2, tau_a1, tau_a2]`` (R9)."""
+        tau_D = self._chain.insertion_forces(self.coordinates, *self._dead_loads)
+        return np.concatenate([tau_D, self._chain.base_torques(self.coordinates)])
 
     def backbone(self, num: int = 50) -> np.ndarray:
         """``(num, 3)`` positions along the inner tube from its base (x = -D2) to its tip, evenly spaced
@@ -716,18 +724,22 @@ def _prepare(robot, q_b, tip_force, frame, links, gravity):
 
 
 def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", links: int = 100,
-            gravity=None) -> RigidLinkResult:
+            gravity=None, guess: RigidLinkResult | None = None) -> RigidLinkResult:
     """Equilibrium and base loads of the ``links``-link model for base kinematics ``q_b`` (m, rad) and
     a tip force (N): ``frame="local"`` tip body frame (follower), ``"spatial"`` orifice frame.
-    ``gravity``: spatial acceleration (m/s^2) or None."""
+    ``gravity``: spatial acceleration (m/s^2) or None. ``guess``: a previous result of the same robot
+    and link split, whose coordinates start Newton (warm start; otherwise the unloaded guess)."""
     q, loads = _prepare(robot, q_b, tip_force, frame, links, gravity)
-    chain = Chain(robot, q, *link_split(robot, q, links))
-    x, converged, norm, iterations = _solve(chain, loads)
+    split = link_split(robot, q, links)
+    chain = Chain(robot, q, *split)
+    warm = None
+    if guess is not None and guess._chain.robot == robot and (guess._chain.N1, guess._chain.N - guess._chain.N1) == split:
+        warm = guess.coordinates
+    x, converged, norm, iterations = _solve(chain, loads, warm)
     f_s = chain.spatial_force(x, loads.force, frame)
     tip = chain.tip(x)
-    tau_D = chain.insertion_forces(x, f_s, loads.gravity)
-    tau_b = np.concatenate([tau_D, chain.base_torques(x)])
     return RigidLinkResult(
-        q_b=q, tau_b=tau_b, tip_position=tip.translation.copy(), tip_rotation=tip.rotation.copy(),
-        energy=chain.elastic_energy(x), converged=bool(converged and np.isfinite(tau_b).all()),
-        residual_norm=norm, iterations=iterations, links=int(links), coordinates=x, _chain=chain)
+        q_b=q, tip_position=tip.translation.copy(), tip_rotation=tip.rotation.copy(),
+        energy=chain.elastic_energy(x), converged=bool(converged and np.isfinite(x).all()),
+        residual_norm=norm, iterations=iterations, links=int(links), coordinates=x, _chain=chain,
+        _dead_loads=(f_s, loads.gravity))

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import ctr_fmu
-from ctr_fmu.contact import forward_in_contact, sphere_force_jacobian
+from ctr_fmu.contact import forward_in_contact, sphere_force_jacobian, tip_compliance
 from ctr_fmu.environment import SoftSphere
 
 from conftest import TABLE2_Q_B
@@ -41,3 +41,40 @@ def test_no_contact_gives_the_free_equilibrium(robot):
     eq = forward_in_contact(robot, TABLE2_Q_B, far)
     free = ctr_fmu.forward(robot, TABLE2_Q_B, [0, 0, 0])
     assert eq.converged and np.allclose(eq.tip_force, 0) and np.allclose(eq.tip_position, free.tip_position)
+
+
+def test_tip_compliance_against_finite_differences(robot):
+    F = np.array([0.05, -0.1, 0.08])
+    eq = ctr_fmu.forward(robot, TABLE2_Q_B, F, frame="spatial")
+    h = 1e-4
+    fd = np.stack([(ctr_fmu.forward(robot, TABLE2_Q_B, F + h * e, frame="spatial", guess=eq).tip_position
+                    - ctr_fmu.forward(robot, TABLE2_Q_B, F - h * e, frame="spatial", guess=eq).tip_position) / (2 * h)
+                   for e in np.eye(3)], axis=1)
+    C = tip_compliance(eq)
+    assert np.abs(C - fd).max() < 1e-6 * np.abs(fd).max()
+    # a conservative (dead) load: the compliance is symmetric positive definite
+    assert np.allclose(C, C.T, atol=1e-9 * np.abs(C).max()) and np.linalg.eigvalsh(0.5 * (C + C.T)).min() > 0
+    with pytest.raises(ctr_fmu.InvalidInputError, match="frame"):
+        tip_compliance(ctr_fmu.forward(robot, TABLE2_Q_B, F, frame="local"))
+
+
+def test_contact_stiffness_margin_is_the_stability_of_the_total_potential(robot, sphere):
+    """The margin's sign is that of the smallest eigenvalue of the Hessian of the total potential
+    over the shape coordinates, ``A_s - J^T (dF/dr) J`` (J: tip position Jacobian): stable for the
+    fixture's sphere, unstable for one so small that its tangential stiffness ``P / D`` exceeds the
+    robot's softest lateral tip stiffness."""
+    from ctr_fmu.contact import contact_stiffness_margin
+    from ctr_fmu.forward import static_model
+
+    eq = forward_in_contact(robot, TABLE2_Q_B, sphere)
+    model = static_model(robot, "spatial", "energy", None)
+    ev = model.evaluate(eq.q, eq.tip_force)
+    A = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[4:]
+    J = ev.g_tip[:3, :3] @ ev.J_tip[3:, 4:]
+    n = (eq.tip_position - np.array(sphere.centre)) / np.linalg.norm(eq.tip_position - np.array(sphere.centre))
+    tiny = SoftSphere(centre=tuple(eq.tip_position - 1e-3 * n), radius=1.5e-3, coefficients=(1e3, 1e6))
+    signs = []
+    for s in (sphere, tiny):
+        H = A - J.T @ sphere_force_jacobian(s, eq.tip_position) @ J
+        signs.append((np.sign(contact_stiffness_margin(eq, s)), np.sign(np.linalg.eigvalsh(0.5 * (H + H.T))[0])))
+    assert signs == [(1.0, 1.0), (-1.0, -1.0)]

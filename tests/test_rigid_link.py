@@ -197,9 +197,9 @@ def test_backbone_runs_from_the_base_to_the_tip(robot):
 
 def test_result_is_frozen_with_the_shared_field_names(robot):
     res = rl.forward(robot, TABLE2_Q_B, [0, 0, 0.1], links=10)
-    names = {f.name for f in dataclasses.fields(res)}
+    names = {f.name for f in dataclasses.fields(res)} | {"tau_b"}  # tau_b: computed on first access
     assert {"q_b", "tau_b", "tip_position", "tip_rotation", "energy", "converged", "residual_norm",
-            "iterations"} <= names
+            "iterations"} <= names and res.tau_b.shape == (4,)
     with pytest.raises(dataclasses.FrozenInstanceError):
         res.converged = False
 
@@ -221,3 +221,12 @@ def test_bad_input_raises(robot, kwargs, field):
     with pytest.raises(InvalidInputError) as err:
         rl.forward(robot, args.pop("q_b"), args.pop("tip_force"), **args)
     assert err.value.field == field and "must be" in str(err.value)
+
+
+def test_warm_start_gives_the_cold_solution(robot):
+    cold = rl.forward(robot, TABLE2_Q_B + [1e-4, 1e-4, 0.0, 0.01], [0.2, -0.3, 0.4], frame="spatial", links=20)
+    first = rl.forward(robot, TABLE2_Q_B, [0.2, -0.3, 0.4], frame="spatial", links=20)
+    warm = rl.forward(robot, TABLE2_Q_B + [1e-4, 1e-4, 0.0, 0.01], [0.2, -0.3, 0.4], frame="spatial", links=20,
+                      guess=first)
+    assert warm.converged and warm.iterations <= cold.iterations
+    assert np.allclose(warm.tau_b, cold.tau_b, atol=1e-9) and np.allclose(warm.tip_position, cold.tip_position, atol=1e-12)

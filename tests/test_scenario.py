@@ -10,9 +10,30 @@ from ctr_fmu.scenario import load_scenario, run
 from conftest import MODELS
 
 
+def reduced_scenario(folder, tiny=False):
+    """The default scenario with fewer palpation moves and steps and a shorter control run
+    (``tiny``: three palpation moves and five control steps)."""
+    text = (MODELS / "scenario.toml").read_text()
+    text = text.replace('robot = "table1-cubic.toml"', f'robot = "{(MODELS / "table1-cubic.toml").as_posix()}"')
+    for old, new in (("steps_per_move = 6", "steps_per_move = 5"), ("duration_s = 1.2", "duration_s = 0.6"),
+                     ("[-3.0, -3.0]]", "]"), (", [3.0, 3.0]", "")):
+        assert old in text, old
+        text = text.replace(old, new)
+    if tiny:
+        text = text.replace(", [0.0, -4.0]", "").replace(", [-4.0, 0.0]", "").replace("duration_s = 0.6", "duration_s = 0.1")
+    path = folder / "scenario.toml"
+    path.write_text(text)
+    return path
+
+
 @pytest.fixture(scope="module")
-def full():
-    return run(MODELS / "scenario.toml", progress=lambda *_: None)
+def scenario_file(tmp_path_factory):
+    return reduced_scenario(tmp_path_factory.mktemp("scenario"))
+
+
+@pytest.fixture(scope="module")
+def full(scenario_file):
+    return run(scenario_file, progress=lambda *_: None)
 
 
 @pytest.fixture(scope="module")
@@ -47,7 +68,7 @@ def test_estimates_follow_the_true_contact_force(result):
 
 def test_hybrid_control_holds_the_force_and_follows_the_path(full):
     job, per, track = full
-    assert track.design.stable
+    assert track.plan.design.stable and track.plan.stiffness_margin > 0
     assert track.result.completed and not track.result.faults
     # the path really moves (an ellipse of several mm) and the tip follows it
     assert np.ptp(track.desired, axis=0).max() > 5e-3
@@ -56,20 +77,33 @@ def test_hybrid_control_holds_the_force_and_follows_the_path(full):
     assert np.allclose(track.normal_force[1:], job.cfg.desired_force, atol=2e-3)
 
 
-def test_scenario_command_writes_logs_and_figures(tmp_path, capsys):
-    assert main(["scenario", "--out", str(tmp_path)]) == 0
+def test_scenario_command_writes_logs_figures_and_the_json_summary(tmp_path, capsys):
+    import json
+
+    tiny = reduced_scenario(tmp_path, tiny=True)
+    assert main(["scenario", "--scenario", str(tiny), "--out", str(tmp_path), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    for key in ("centre_error_mm", "radius_error_mm", "coefficients_true", "coefficients_estimated", "rmse_x_mm",
+                "rmse_y_mm", "rmse_z_mm", "rmse_force_n", "contact_detected_at_step", "wall_time_s"):
+        assert key in summary, key
+    assert summary["centre_error_mm"] < 1e-3 and summary["radius_error_mm"] < 1e-3
+    assert np.allclose(summary["coefficients_estimated"], summary["coefficients_true"], rtol=1e-3)
+    assert max(summary[f"rmse_{c}_mm"] for c in "xyz") < 1e-3 and summary["rmse_force_n"] < 1e-4
+    assert summary["contact_detected_at_step"] > 1
     assert (tmp_path / "intervention.csv").read_text().count("\n") > 50
-    assert (tmp_path / "intervention-control.csv").read_text().count("\n") > 50
+    assert (tmp_path / "intervention-control.csv").read_text().count("\n") == 1 + 6  # header, start, 5 steps
     assert (tmp_path / "perception.png").stat().st_size > 10_000
     assert (tmp_path / "tracking.png").stat().st_size > 10_000
 
 
 def test_bad_scenario_fields(tmp_path):
-    bad = tmp_path / "s.toml"
-    text = (MODELS / "scenario.toml").read_text().replace("steps_per_segment = 12", "steps_per_segment = 0")
-    bad.write_text(text.replace('robot = "table1.toml"', f'robot = "{MODELS / "table1.toml"}"'))
-    with pytest.raises(InvalidInputError, match="steps_per_segment"):
-        load_scenario(bad)
+    good = reduced_scenario(tmp_path).read_text()
+    for old, new, field in (("steps_per_segment = 12", "steps_per_segment = 0", "steps_per_segment"),
+                            ("rigid_link_links = 100", "rigid_link_links = 2", "rigid_link_links"),
+                            ("ki_gain = 0.3", "ki_gain = nan", "ki_gain")):
+        (tmp_path / "bad.toml").write_text(good.replace(old, new))
+        with pytest.raises(InvalidInputError, match=field):
+            load_scenario(tmp_path / "bad.toml")
 
 
 def test_hybrid_control_with_noisy_readings_holds_the_force(full):
@@ -100,3 +134,23 @@ def test_hybrid_control_with_the_estimator_fmu_equals_the_component(full):
     fmu = hybrid_control(job, per, fmu=True)
     for name in ("controller.D1_m", "controller.a2_rad", "estimator.tip_force_y_N", "robot.tau_D1_N"):
         assert np.array_equal(component.result[name], fmu.result[name]), name
+
+
+def test_hybrid_control_around_the_rigid_link_plant(full):
+    """--plant rigid-link: the GVS-based estimator and controller hold the force on a robot they
+    were not built from (the Pinocchio rigid-link model, 100 links)."""
+    import dataclasses
+
+    from ctr_fmu.scenario import hybrid_control
+
+    job, per, _ = full
+    job.cfg = dataclasses.replace(job.cfg, reading_std=np.zeros(4), duration=0.3)
+    job.plant_kind = "rigid-link"
+    try:
+        track = hybrid_control(job, per)
+    finally:
+        job.plant_kind = "gvs"
+    assert track.result.completed and not track.result.faults
+    # the plant differs from the model by ~5e-5 N in the estimate and ~5e-6 m at the tip
+    assert track.rmse_force < 2e-3 and track.rmse_position.max() < 1e-4
+    assert not np.allclose(track.result["robot.tau_D1_N"], track.result["robot.tau_D1_N"][0])  # it moves

@@ -34,7 +34,7 @@ from pythonfmu.enums import Fmi2Status
 from pythonfmu.variables import Boolean, Integer, Real, String
 
 from .. import __version__
-from ..description import load_robot
+from ..description import load_robot, robot_files
 from ..forward import forward
 from .components import OK, WARNING, EstimatorUnit, RobotUnit
 
@@ -196,7 +196,8 @@ def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50) -> Path:
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_build_") as tmp:
         stage = Path(tmp)
         _stage_package(source, stage / package)
-        (stage / robot_file.name).write_bytes(robot_file.read_bytes())
+        for f in robot_files(robot_file):  # the file and those it extends (same directory)
+            (stage / f.name).write_bytes(f.read_bytes())
         (stage / "requirements.txt").write_text(
             "# the FMU's model code runs in the host's Python and needs these (the versions it was built with)\n"
             + "".join(f"{name}=={metadata.version(name)}\n" for name in RUNTIME_REQUIREMENTS))
@@ -205,7 +206,7 @@ def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50) -> Path:
                               robot=robot_file.name, samples=int(shape_samples))
         # the script's module name must differ between builds: a host keeps one module per name, so
         # two FMUs of the same unit with other parameters would otherwise share the first one's class
-        digest = hashlib.sha256((text + package).encode() + robot_file.read_bytes()).hexdigest()[:8]
+        digest = hashlib.sha256((text + package).encode() + b"".join(f.read_bytes() for f in robot_files(robot_file))).hexdigest()[:8]
         script = f"{model.lower()}_{digest}"
         (stage / f"{script}.py").write_text(text)
         done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), package, unit, robot_file.name,
@@ -241,7 +242,7 @@ def build_staged(stage: str, package: str, unit: str, robot: str, shape_samples:
     stage_dir = Path(stage)
     warm_up(unit, stage_dir / robot, int(shape_samples))
     FmuBuilder.build_FMU(stage_dir / f"{script}.py", dest=dest,
-                         project_files=[stage_dir / package, stage_dir / robot, stage_dir / "requirements.txt"])
+                         project_files=[stage_dir / package, *robot_files(stage_dir / robot), stage_dir / "requirements.txt"])
 
 
 def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
