@@ -119,11 +119,9 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
     scale = stiffness_scale(robot)
     n_pts = path.shape[0]
 
-    def at(s):
-        k = min(int(np.floor(s)), n_pts - 2) if n_pts > 1 else 0
+    def at(s):  # q_b, force and their derivatives d/ds at path parameter s (N > 1)
+        k = min(int(np.floor(s)), n_pts - 2)
         t = s - k
-        if n_pts == 1:
-            return path[0], forces[0], np.zeros(4), np.zeros(3)
         return ((1 - t) * path[k] + t * path[k + 1], (1 - t) * forces[k] + t * forces[k + 1],
                 path[k + 1] - path[k], forces[k + 1] - forces[k])
 
@@ -149,7 +147,7 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
     for k in range(1, n_pts):
         while s < k:
             t = min(float(k), s + h)
-            q_b, F, dq_b, dF = at(s)
+            _, _, dq_b, dF = at(s)
             q_t, F_t, _, _ = at(t)
             try:
                 check_sections(robot, q_t, min_section, f"q_b_path at parameter {t:.6g}")
