@@ -156,7 +156,12 @@ def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, check_stability:
     r = attempt(0.0, unloaded_guess(robot, q_b), None)
     start = aligned(robot, q_b)
     at_alignment = abs(start[3] - q_b[3]) < 1e-12  # the guess is exact there
-    if at_alignment or (r.converged and not (check_stability and _unstable(exact_jacobian(0.0, r.x)))):
+    if r.converged and check_stability and not at_alignment:
+        r.jacobian = exact_jacobian(0.0, r.x)  # exact at the solution: also the ramp's best start
+        stable = not _unstable(r.jacobian)
+    else:
+        stable = r.converged
+    if at_alignment or stable:
         if not r.converged:
             r.message = "unloaded state: " + r.message
         return r
