@@ -13,7 +13,8 @@ random tip force in a random frame (local or spatial), in the ranges of :func:`d
 * ``forward`` at a second random ``q_b`` of the same robot under the same force, whose tip is a
   reachable target, and ``inverse_kinematics`` to it from the first equilibrium;
 
-and classifies every call with the audits of :mod:`ctr_fmu.audit`: converged and the audit holds
+and classifies every call (timed, after a warm-up that compiles the kernels in every process)
+with the audits of :mod:`ctr_fmu.audit`: converged and the audit holds
 (``ok``); a reported failure (``converged=False`` or an :class:`~ctr_fmu.errors.InvalidInputError`,
 with its reason); an **unflagged wrong** answer (converged, but the audit fails: a bug); or an
 unexpected exception (a bug too). The exit code is 1 if there was any bug.
@@ -48,6 +49,7 @@ FORCE_RANGE = 1.0  # N per component
 FORWARD_MAX_TIME = 20.0  # s
 ESTIMATE_MAX_TIME = 30.0  # s
 IK_MAX_TIME = 60.0  # s
+WARM_UP_SEED, WARM_UP_CASES = 0, 2  # cases run (and discarded) by every process before timing
 
 
 def draw_robot(uniform, choice) -> Robot:
@@ -187,15 +189,24 @@ def run_case(seed: int, index: int) -> CaseResult:
     return CaseResult(index, _robot_dict(robot), q_b.tolist(), force.tolist(), frame, q_b2.tolist(), tuple(calls))
 
 
+def warm_up() -> None:
+    """Compile (or load from numba's cache) every kernel the calls use, so that no call's time,
+    nor its time limit, includes compilation: a few cases of a fixed seed, results discarded."""
+    for k in range(WARM_UP_CASES):
+        run_case(WARM_UP_SEED, k)
+
+
 def run_campaign(cases: int, seed: int = 0, workers: int = 1, start: int = 0, progress: bool = False) -> list[CaseResult]:
-    """Cases ``start .. start + cases - 1`` of ``seed``, in-process (``workers=1``) or in a process pool."""
+    """Cases ``start .. start + cases - 1`` of ``seed``, in-process (``workers=1``) or in a process
+    pool; every process first runs :func:`warm_up`."""
     indices = range(start, start + cases)
     results = []
     if workers <= 1:
+        warm_up()
         stream = (run_case(seed, k) for k in indices)
         pool = None
     else:
-        pool = ProcessPoolExecutor(max_workers=workers)
+        pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_up)
         stream = pool.map(run_case, [seed] * cases, indices)
     try:
         for done, r in enumerate(stream, 1):
