@@ -48,7 +48,9 @@ class PathResult:
     point ``k`` for every point reached; ``stopped_at`` is the first point not reached (``None``
     if the path was completed). ``last_good`` is the last accepted state, at path parameter
     ``last_good_parameter`` (it may lie between two points). For a snap, ``fold_parameter`` is the
-    estimated parameter of the fold and ``after_snap`` the equilibrium found past it, if any.
+    estimated parameter of the fold and ``after_snap`` an equilibrium found just past it, if any
+    (stable for conservative loads, where it is the state the robot snaps to; under a follower
+    load only the dynamics can tell where the robot goes).
     """
 
     equilibria: list[Equilibrium]
@@ -190,7 +192,7 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
                             f"(stiffness ratio {cur_st.singular_ratio:.3g})", k)
             after = _after_snap(model, cur, cur_st, q_t, F_t, scale, tol, max_iter, max_time)
             where = "" if fold is None else f", fold estimated at path parameter {fold:.6g}"
-            jumped = ("" if after is None else f"; after_snap holds the state it jumps to (the tip moves by "
+            jumped = ("" if after is None else f"; after_snap holds an equilibrium past the fold (the tip moves by "
                       f"{1e3 * np.linalg.norm(after.tip_position - cur.tip_position):.3g} mm)")
             return done("snap", f"the equilibrium branch ends at a fold between path parameters {s:.6g} and "
                         f"{t:.6g} (points {k - 1} and {k}{where}): {verdict}; stiffness ratio of the last good "

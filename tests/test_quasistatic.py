@@ -114,3 +114,16 @@ def test_malformed_path_is_rejected(robot):
         follow(robot, [0.04, 0.08, 0.0, 0.0])
     with pytest.raises(ctr_fmu.InvalidInputError, match="tip_force"):
         follow(robot, _rotation(1.0, 3), np.zeros((2, 3)))
+
+
+def test_growing_follower_load_snaps_where_the_forward_ramp_stalls(robot):
+    """A path in the load alone: the fold is the limit point of forward()'s load ramp."""
+    F = np.array([4.0, -5.0, 5.0])
+    res = follow(robot, [TABLE2_Q_B] * 11, np.outer(np.linspace(0.0, 1.0, 11), F))
+    ramp = ctr_fmu.forward(robot, TABLE2_Q_B, F)
+    assert res.reason == "snap" and res.stopped_at == 8 and not ramp.converged
+    assert res.fold_parameter / 10 == pytest.approx(ramp.load_factor, abs=2e-3)
+    assert np.allclose(res.last_good.tip_force, res.last_good_parameter / 10 * F)
+    after = res.after_snap  # a distant equilibrium under the same load: the tip jumps
+    assert after.converged and np.linalg.norm(after.tip_position - res.last_good.tip_position) > 0.05
+    assert np.allclose(after.tip_force, res.last_good.tip_force, atol=0.01)
