@@ -140,7 +140,7 @@ def test_large_force_needs_and_gets_load_ramping(robot):
 
 
 def test_follower_force_past_a_limit_point_is_reported_not_hidden(robot):
-    """This 8 N follower load meets a limit point of the equilibrium path at about 77 % of its value."""
+    """This 8 N follower load meets a limit point of the equilibrium path at about 75 % of its value."""
     eq = ctr_fmu.forward(robot, TABLE2_Q_B, [4.0, -5.0, 5.0], frame="local")
     assert not eq.converged and eq.residual_norm > 1e-10
     assert "limit point" in eq.message
