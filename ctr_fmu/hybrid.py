@@ -8,8 +8,9 @@ Units, stepped Gauss-Seidel in this order every communication step ``Ts``:
   ``n(t)`` the direction of a projected ellipse), the force part is the PI loop of
   :mod:`ctr_fmu.force_control` on the normal force, which moves the target's depth; constrained
   inverse kinematics with the perceived force field (the tip force the target implies) gives q_b.
-* ``robot``: the plant, the robot in contact with the true sphere (the forward problem with the
-  model-based tip force, :func:`ctr_fmu.contact.forward_in_contact`), out: the four base loads.
+* ``robot``: the plant, the robot in contact with the true sphere: the GVS model
+  (:class:`ctr_fmu.cosim.components.ContactRobotUnit`, or its FMU ``CtrContactRobot.fmu``) or the
+  rigid-link model (:class:`RigidLinkContactRobotUnit`); out: the four base-load readings.
 * ``estimator``: the estimator unit of :mod:`ctr_fmu.cosim.components` (tip force from q_b and
   the base loads alone).
 """
@@ -21,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import forward_in_contact
-from .cosim.components import Component, EstimatorUnit, StepFailure, Unit
+from .cosim.components import Component, ContactRobotUnit, EstimatorUnit, StepFailure, Unit
 from .cosim.master import Master
-from .cosim.variables import Q_B, Q_B_START, TAU_B, TIP_FORCE, TIP_POSITION, Variable, VariableTable, _signals
+from .cosim.variables import Q_B, READING_STD, TAU_B, TIP_FORCE, TIP_POSITION, Variable, VariableTable, _signals
 from .description import load_robot
 from .environment import SoftSphere
 from .force_control import DiscretePI, ForceLoopDesign
@@ -47,42 +48,6 @@ class PathSpec:
         w = 2 * np.pi / self.period
         v = n0 + np.tan(self.semi_axes[0]) * (np.cos(w * t) - 1.0) * t1 + np.tan(self.semi_axes[1]) * np.sin(w * t) * t2
         return v / np.linalg.norm(v)
-
-
-def contact_robot_table(robot_file: str) -> VariableTable:
-    """The plant in contact: q_b in; base-load readings (true loads plus sensor noise), tip and true
-    contact force out."""
-    params = (Variable("robot_file", "String", "parameter", str(robot_file), "", "robot description (TOML)"),)
-    outputs = _signals(TAU_B, "output") + _signals(TIP_POSITION, "output") + tuple(
-        Variable(f"contact_force_{c}_N", "Real", "output", None, "N", f"true contact force, spatial {c}") for c in "xyz")
-    outputs += (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),)
-    return VariableTable("robot", params + _signals(Q_B, "input", Q_B_START) + outputs)
-
-
-class ContactRobotUnit(Unit):
-    """The robot pressing on the true sphere, the contact resolved inside the step."""
-
-    def __init__(self, robot_file, sphere: SoftSphere, start=None, reading_std=None, seed: int = 0):
-        super().__init__(contact_robot_table(str(robot_file)))
-        self.sphere = sphere
-        self.start = start
-        self.reading_std = np.zeros(4) if reading_std is None else np.asarray(reading_std, dtype=float)
-        self.rng = np.random.default_rng(seed)
-
-    def _readings(self, tau_b):
-        """The base-load sensors: the true loads plus Gaussian noise of ``reading_std``."""
-        return (np.asarray(tau_b) + self.rng.normal(size=4) * self.reading_std).tolist()
-
-    def _configure(self):
-        self.robot = load_robot(self.parameter("robot_file"))
-        self.last = self.start
-
-    def _solve(self, x):
-        eq = forward_in_contact(self.robot, x[:4], self.sphere, guess=self.last)
-        if not eq.converged:
-            raise StepFailure(f"contact solve did not converge: {eq.message}", eq.residual_norm)
-        self.last = eq
-        return self._readings(eq.tau_b) + eq.tip_position.tolist() + eq.tip_force.tolist() + [True]
 
 
 def controller_table() -> VariableTable:
@@ -144,24 +109,40 @@ class HybridControllerUnit(Unit):
         return sol.q_b.tolist() + target.tolist() + [self.path.force, normal_force, delta]
 
 
-def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_plant,
-                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0, estimator_fmu=None,
+def contact_parameters(sphere: SoftSphere, reading_std=None, seed: int = 0, start_force=None) -> dict:
+    """The parameters of a contact robot unit (FMU or component) for this sphere, noise and start."""
+    std = np.zeros(4) if reading_std is None else np.asarray(reading_std, dtype=float)
+    params = {f"centre_{c}_m": x for c, x in zip("xyz", sphere.centre)} | {"radius_m": sphere.radius}
+    params |= {f"a{i}_N_per_m{i}": a for i, a in enumerate(sphere.coefficients, start=1)}
+    params |= dict(zip(READING_STD, std.tolist())) | {"noise_seed": int(seed)}
+    return params | {f"start_contact_force_{c}_N": float(f) for c, f in zip("xyz", np.zeros(3) if start_force is None else start_force)}
+
+
+def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: ForceLoopDesign, start_force,
+                  start_ik, plant: str = "gvs", reading_std=None, seed: int = 0, fmus=None,
                   links: int = 100) -> Master:
-    """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link" with ``links`` links) -> estimator, Gauss-Seidel
-    with step ``design.Ts``. ``estimator_fmu``: the path of a built ``CtrEstimator.fmu`` to use
-    instead of the in-process estimator component."""
+    """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link" with ``links`` links) ->
+    estimator, Gauss-Seidel with step ``design.Ts``. ``start_force``: the contact force (N, spatial)
+    the plant's first contact solve starts from. ``fmus``: ``{"estimator": path, "contact": path}``
+    of built FMUs (``CtrEstimator.fmu``, ``CtrContactRobot.fmu``) to run instead of the in-process
+    components (the rigid-link plant is a component only)."""
+    fmus = fmus or {}
     robot = load_robot(robot_file)
     m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
                                                                  perceived.coefficients, path, design, start_ik)))
-    unit = (ContactRobotUnit(robot_file, true_sphere, start_plant, reading_std, seed) if plant == "gvs"
-            else RigidLinkContactRobotUnit(robot_file, true_sphere, links, start_plant.tip_force, reading_std, seed))
-    m.add_component("robot", Component(unit))
-    if estimator_fmu is None:
+    params = contact_parameters(true_sphere, reading_std, seed, start_force)
+    if plant == "rigid-link":
+        m.add_component("robot", Component(RigidLinkContactRobotUnit(robot_file, true_sphere, links)), params)
+    elif "contact" in fmus:
+        m.add_fmu("robot", fmus["contact"], params)
+    else:
+        m.add_component("robot", Component(ContactRobotUnit(robot_file, true_sphere)), params)
+    if "estimator" in fmus:
+        m.add_fmu("estimator", fmus["estimator"], {"frame": "spatial", "method": "lm"})
+    else:
         m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
                         {"frame": "spatial"})
-    else:
-        m.add_fmu("estimator", estimator_fmu, {"frame": "spatial", "method": "lm"})
     q_names = [name for name, _, _ in Q_B]
     m.connect("controller", "robot", q_names)
     m.connect("controller", "estimator", q_names)
@@ -244,12 +225,11 @@ class RigidLinkContactPlant:
 
 
 class RigidLinkContactRobotUnit(ContactRobotUnit):
-    """:class:`ContactRobotUnit` with the rigid-link model as the plant; ``start``: the contact
-    force (N, spatial) to start the first contact iteration from."""
+    """:class:`~ctr_fmu.cosim.components.ContactRobotUnit` with the rigid-link model as the plant."""
 
-    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100, start=None, reading_std=None, seed: int = 0):
-        super().__init__(robot_file, sphere, reading_std=reading_std, seed=seed)
-        self.links, self.start_force = links, start
+    def __init__(self, robot_file, sphere: SoftSphere, links: int = 100):
+        super().__init__(robot_file, sphere)
+        self.links = links
 
     def _configure(self):
         super()._configure()
@@ -257,4 +237,4 @@ class RigidLinkContactRobotUnit(ContactRobotUnit):
 
     def _solve(self, x):
         res, F, _ = self.plant.solve(np.array(x[:4]))
-        return self._readings(res.tau_b) + res.tip_position.tolist() + F.tolist() + [True]
+        return self.readings(res.tau_b) + res.tip_position.tolist() + F.tolist() + [True, res.residual_norm]

@@ -49,6 +49,7 @@ class ScenarioConfig:
     waypoints: np.ndarray  # (k, 3) m
     steps_per_segment: int
     contact_threshold: float  # N
+    contact_significance: float  # how many reading stds the force must move the readings by (noisy readings)
     reading_std: np.ndarray  # (4,) N, N, N m, N m: noise of the base-load readings
     noise_seed: int
     method: str
@@ -104,6 +105,7 @@ def load_scenario(path) -> ScenarioConfig:
         waypoints=_vectors(nav, "waypoints_mm", "navigation", 3, 1e-3),
         steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
+        contact_significance=check_finite("navigation.contact_significance", nav.get("contact_significance", 3.0)),
         reading_std=reading_std(check_finite("navigation.reading_noise_n", nav.get("reading_noise_n", 0.0)),
                                 check_finite("navigation.lever_arm_mm", nav.get("lever_arm_mm", 10.0)) * 1e-3),
         noise_seed=_int(nav, "noise_seed", "navigation", 0) if "noise_seed" in nav else 0,
@@ -179,6 +181,7 @@ class Intervention:
         self.cfg = cfg
         self.plant_kind = plant
         self.log = Log()
+        self.estimates = []  # every estimate of move_to, in order
         self._rigid = None
         if plant == "rigid-link":
             from .hybrid import RigidLinkContactPlant
@@ -186,7 +189,9 @@ class Intervention:
             self._rigid = RigidLinkContactPlant(cfg.robot, cfg.sphere, cfg.rigid_link_links)
         self.rng = np.random.default_rng(cfg.noise_seed)
         self.plant = self._plant(cfg.start_q_b, None)
-        self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None)
+        self.noise_free = not np.any(cfg.reading_std > 0)
+        self.tracker = EstimatorTracker(cfg.robot, method=cfg.method, frame="spatial", initial=None,
+                                        reading_std=None if self.noise_free else cfg.reading_std)
         self.estimate = self.tracker.step(cfg.start_q_b, self.reading())
         self.q_b = cfg.start_q_b.copy()
 
@@ -199,11 +204,22 @@ class Intervention:
             if not self.plant.converged:
                 raise RuntimeError(f"{stage}: plant did not converge at q_b = {q}")
             self.estimate = self.tracker.step(q, self.reading())
+            self.estimates.append(self.estimate)
             self.q_b = q
             self.log.add(stage, q, self.plant, self.estimate)
-            if stop_on_contact and np.linalg.norm(self.estimate.tip_force) > self.cfg.contact_threshold:
+            if stop_on_contact and self.in_contact(self.estimate):
                 return True
         return False
+
+    def in_contact(self, est) -> bool:
+        """Contact: a converged estimate above ``contact_threshold``, and, with noisy readings, one
+        that moves the readings by more than ``contact_significance`` standard deviations
+        (``|G F|``, G the estimate's sensitivity): where a force direction is barely observable
+        (F_x at coplanar tubes: std up to 0.15 N at 1 mN of noise) its estimate is large but
+        insignificant."""
+        if not (est.converged and np.linalg.norm(est.tip_force) > self.cfg.contact_threshold):
+            return False
+        return self.noise_free or np.linalg.norm(est.sensitivity @ est.tip_force) > self.cfg.contact_significance
 
     def reading(self):
         """The base loads the actuators measure: the plant's, plus the readings' noise."""
@@ -245,8 +261,8 @@ class Intervention:
                 q_target, _ = self.ik(target)
                 self.move_to(q_target, self.cfg.steps_per_move, "palpation")
                 if record:  # every step of the press that sees contact: points and forces for eq. (21)
-                    contacts += [(r["est_tip"], r["est_force"]) for r in self.log.rows[-self.cfg.steps_per_move:]
-                                 if r["converged"] and np.linalg.norm(r["est_force"]) > self.cfg.contact_threshold]
+                    contacts += [(e.equilibrium.tip_position, e.tip_force) for e in self.estimates[-self.cfg.steps_per_move:]
+                                 if self.in_contact(e)]
         pts = np.array([c[0] for c in contacts])
         frc = np.array([c[1] for c in contacts])
         centre = intersect_radial_lines(pts, frc, weights=np.sum(frc**2, axis=1))
@@ -329,8 +345,8 @@ def plan_control(job, per: Perception, samples: int = 12) -> ControlPlan:
 def hybrid_control(job, per: Perception, fmu: bool = False, log=None) -> Tracking:
     """Stage 3 (seed IV-C): the hybrid controller closed around the co-simulated robot (master).
 
-    ``fmu``: build the estimator as an FMI 2.0 FMU and run it in the loop (else the in-process
-    component, which computes the same numbers). ``log``: a CSV path the master streams every
+    ``fmu``: build the estimator and (GVS plant) the contact robot as FMI 2.0 FMUs and run them in
+    the loop (else the in-process components, which compute the same numbers). ``log``: a CSV path the master streams every
     signal to as the run goes (with its ``.events.jsonl``), complete up to a step that fails."""
     from .hybrid import hybrid_master
 
@@ -342,13 +358,16 @@ def hybrid_control(job, per: Perception, fmu: bool = False, log=None) -> Trackin
     # solve from elsewhere can land on another one)
     job.move_to(start.q_b, cfg.steps_per_move, "approach")
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_scenario_") as tmp:
-        estimator_fmu = None
+        fmus = {}
         if fmu:
             from .cosim.fmu import build_fmu
 
-            estimator_fmu = build_fmu("estimator", cfg.robot_file, tmp, shape_samples=2)
-        master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, job.plant, start, plant=job.plant_kind,
-                               reading_std=cfg.reading_std, seed=cfg.noise_seed + 1, estimator_fmu=estimator_fmu,
+            fmus["estimator"] = build_fmu("estimator", cfg.robot_file, Path(tmp) / "estimator", shape_samples=2)
+            if job.plant_kind == "gvs":
+                fmus["contact"] = build_fmu("contact", cfg.robot_file, Path(tmp) / "contact",
+                                            field_degree=len(cfg.sphere.coefficients))
+        master = hybrid_master(cfg.robot_file, cfg.sphere, per, path, design, job.plant.tip_force, start,
+                               plant=job.plant_kind, reading_std=cfg.reading_std, seed=cfg.noise_seed + 1, fmus=fmus,
                                links=cfg.rigid_link_links)
         res = master.run(0.0, cfg.duration, log=log)
     if not res.completed:
@@ -398,7 +417,8 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, p
     track = None
     if control:
         progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
-                 f"through the co-simulation master (estimator: {'FMU' if fmu else 'Python component'}) ...")
+                 f"through the co-simulation master (estimator{' and robot' if plant == 'gvs' else ''}: "
+                 f"{'FMU' if fmu else 'Python component'}) ...")
         track = hybrid_control(job, per, fmu=fmu, log=None if out is None else out / f"{cfg.name}-control.csv")
         for line in track.plan.design.summary().splitlines():
             progress("      " + line)

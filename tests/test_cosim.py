@@ -14,15 +14,16 @@ from fmpy.validation import validate_fmu
 import ctr_fmu
 from ctr_fmu.cosim import Component, EstimatorUnit
 from ctr_fmu.cosim.cli import load_scenario, scenario_master
-from ctr_fmu.cosim.variables import estimator_table, robot_table
+from ctr_fmu.cosim.variables import contact_robot_table, estimator_table, robot_table
 
 from conftest import MODELS
 
 ROBOT_FILE = MODELS / "table1.toml"
 SCENARIO = MODELS / "scenario-palpate.toml"
 SAMPLES = 20  # the scenario's
-FILES = {"estimator": "CtrEstimator.fmu", "robot": "CtrRobot.fmu"}
-TABLES = {"estimator": estimator_table, "robot": robot_table}
+FILES = {"estimator": "CtrEstimator.fmu", "robot": "CtrRobot.fmu", "contact": "CtrContactRobot.fmu"}
+TABLES = {"estimator": estimator_table, "robot": robot_table,
+          "contact": lambda shape_samples: contact_robot_table("table1.toml", (0.0,) * 3, 1.0, (0.0,) * 3)}
 
 
 def ctr_fmu_main(argv):
@@ -34,7 +35,7 @@ def ctr_fmu_main(argv):
 
 @pytest.fixture(scope="session")
 def fmu_dir(tmp_path_factory):
-    """Both FMUs, built once per session with ``ctr-fmu build-fmu``."""
+    """The three FMUs, built once per session with ``ctr-fmu build-fmu``."""
     d = tmp_path_factory.mktemp("fmus")
     for unit in FILES:
         assert ctr_fmu_main(["build-fmu", "--unit", unit, "--robot", str(ROBOT_FILE), "-o", str(d),

@@ -122,17 +122,22 @@ def test_hybrid_control_with_noisy_readings_holds_the_force(full):
     assert track.rmse_force > 1e-4  # the noise really reaches the loop
 
 
-def test_hybrid_control_with_the_estimator_fmu_equals_the_component(full):
-    """--fmu: the loop closed through a built FMI 2.0 estimator FMU gives the same signals."""
+def test_hybrid_control_with_the_fmus_equals_the_components(full):
+    """--fmu: the loop closed through built FMI 2.0 FMUs of the estimator and of the robot in
+    contact (with reading noise: the FMU's seeded sensor noise is the component's) gives the same
+    signals."""
     import dataclasses
 
     from ctr_fmu.scenario import hybrid_control
+    from ctr_fmu.study import reading_std
 
     job, per, _ = full
-    job.cfg = dataclasses.replace(job.cfg, reading_std=np.zeros(4))
+    job.cfg = dataclasses.replace(job.cfg, reading_std=reading_std(0.002, 0.01), duration=0.2)
     component = hybrid_control(job, per)
     fmu = hybrid_control(job, per, fmu=True)
-    for name in ("controller.D1_m", "controller.a2_rad", "estimator.tip_force_y_N", "robot.tau_D1_N"):
+    assert component.result.completed and fmu.result.completed
+    for name in ("controller.D1_m", "controller.a2_rad", "estimator.tip_force_y_N", "robot.tau_D1_N",
+                 "robot.contact_force_z_N"):
         assert np.array_equal(component.result[name], fmu.result[name]), name
 
 
@@ -154,3 +159,20 @@ def test_hybrid_control_around_the_rigid_link_plant(full):
     # the plant differs from the model by ~5e-5 N in the estimate and ~5e-6 m at the tip
     assert track.rmse_force < 2e-3 and track.rmse_position.max() < 1e-4
     assert not np.allclose(track.result["robot.tau_D1_N"], track.result["robot.tau_D1_N"][0])  # it moves
+
+
+def test_noisy_navigation_detects_contact_by_its_significance(scenario_file, tmp_path, full):
+    """With 1 mN of reading noise the free-motion estimate of the barely observable F_x reaches
+    ~0.03 N (above the 0.01 N threshold), but it moves the readings by less than one standard
+    deviation: contact is declared where the noise-free run declares it, not before."""
+    from ctr_fmu.scenario import Intervention
+
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text(scenario_file.read_text().replace("reading_noise_n = 0.0 ", "reading_noise_n = 0.001 "))
+    cfg = load_scenario(noisy)
+    assert cfg.reading_std[0] == 0.001
+    job = Intervention(cfg)
+    assert job.navigate()
+    free = [e for e in job.estimates[:-1]]
+    assert max(np.linalg.norm(e.tip_force) for e in free) > cfg.contact_threshold  # the threshold alone would fire
+    assert abs(len(job.log.rows) - full[0].contact_step) <= 1

@@ -1,6 +1,6 @@
 """Command line of the co-simulation: ``ctr-fmu build-fmu`` and ``ctr-fmu cosim``.
 
-``build-fmu`` writes ``CtrEstimator.fmu`` or ``CtrRobot.fmu``. ``cosim`` runs a scenario file
+``build-fmu`` writes ``CtrEstimator.fmu``, ``CtrRobot.fmu`` or ``CtrContactRobot.fmu``. ``cosim`` runs a scenario file
 (``models/scenario-palpate.toml``): the robot unit, the soft sphere and the estimator unit under
 the :class:`~ctr_fmu.cosim.master.Master`, streaming every logged signal to a CSV (and the faults
 and log lines to an events file) as it runs, then plots the true (robot input) against the
@@ -217,7 +217,7 @@ def cmd_build_fmu(args) -> int:
     """ctr-fmu build-fmu: write the FMU and print its path."""
     from .fmu import build_fmu
 
-    path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples)
+    path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples, field_degree=args.field_degree)
     print(path)
     return 0
 
@@ -265,11 +265,15 @@ def cmd_cosim(args) -> int:
 
 def add_parsers(subparsers) -> None:
     """Register ``build-fmu`` and ``cosim`` on the ``ctr-fmu`` argument parser's subparsers."""
-    p = subparsers.add_parser("build-fmu", help="build the estimator or robot unit as an FMI 2.0 co-simulation FMU")
-    p.add_argument("--unit", choices=("estimator", "robot"), required=True)
+    p = subparsers.add_parser("build-fmu", help="build the estimator, robot or contact-robot unit as an FMI 2.0 "
+                                                "co-simulation FMU")
+    p.add_argument("--unit", choices=("estimator", "robot", "contact"), required=True,
+                   help="contact: the robot pressing on a soft sphere (sphere, noise and start are parameters)")
     p.add_argument("--robot", default=str(MODELS / "table1.toml"), help="robot description file (TOML), shipped inside")
     p.add_argument("-o", "--out", default="dist", help="output directory (default: dist)")
     p.add_argument("--shape-samples", type=int, default=50, help="backbone samples per coordinate (default: 50)")
+    p.add_argument("--field-degree", type=int, default=3,
+                   help="contact unit: number of coefficients a_1..a_n of the sphere's force polynomial (default: 3)")
     p.set_defaults(func=cmd_build_fmu)
 
     p = subparsers.add_parser("cosim", help="co-simulate a scenario: robot unit -> soft sphere -> estimator unit")

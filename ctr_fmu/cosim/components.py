@@ -9,6 +9,9 @@ with an FMI status and log lines, never with an exception.
 * :class:`RobotUnit`: ``q_b`` and the tip force in, the readings, tip and shape out
   (:func:`ctr_fmu.forward`, warm-started from its last equilibrium).
 * :class:`EnvironmentUnit`: the tip position in, the soft sphere's contact force out (seed eqs. 18-20).
+* :class:`ContactRobotUnit`: ``q_b`` in, the robot pressing on a soft sphere: the base-load
+  readings (with sensor noise), tip and true contact force out
+  (:func:`ctr_fmu.contact.forward_in_contact`, warm-started from its last equilibrium).
 
 Faults: a NaN or infinite input is flagged when it is set and, like an infeasible ``q_b``, rejected
 by the next step; a solve that does not converge or raises is reported. Either way the step returns
@@ -29,12 +32,16 @@ import math
 import traceback
 from pathlib import Path
 
+import numpy as np
+
+from ..contact import forward_in_contact
 from ..description import load_robot
 from ..environment import SoftSphere
 from ..errors import InvalidInputError, check_finite
 from ..estimation import METHODS, EstimatorTracker
 from ..forward import forward
-from .variables import FRAMES, TYPES, VariableTable, environment_table, estimator_table, robot_table
+from .variables import (FRAMES, READING_STD, TYPES, VariableTable, contact_robot_table, environment_table,
+                        estimator_table, robot_table)
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)  # fmi2Status
 STATUS_LABELS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL")
@@ -182,6 +189,19 @@ class Unit:
         raise NotImplementedError
 
 
+def _robot_from_parameter(unit: Unit):
+    """The robot of the unit's ``robot_file`` parameter (relative: in its resources directory)."""
+    path = Path(unit.parameter("robot_file")).expanduser()
+    if not path.is_absolute():
+        path = (unit.resources if unit.resources is not None else Path.cwd()) / path
+    return load_robot(path)
+
+
+def _sphere_from_parameters(unit: Unit, degree: int) -> SoftSphere:
+    return SoftSphere(centre=tuple(unit.parameter(f"centre_{c}_m") for c in "xyz"), radius=unit.parameter("radius_m"),
+                      coefficients=tuple(unit.parameter(f"a{i}_N_per_m{i}") for i in range(1, degree + 1)))
+
+
 class _ModelUnit(Unit):
     """A unit around the robot model: loads the robot file and checks frame and shape samples."""
 
@@ -194,11 +214,8 @@ class _ModelUnit(Unit):
         frame = self.parameter("frame")
         if frame not in FRAMES:
             raise InvalidInputError("frame", frame, f"one of {FRAMES}")
-        path = Path(self.parameter("robot_file")).expanduser()
-        if not path.is_absolute():
-            path = (self.resources if self.resources is not None else Path.cwd()) / path
         self.samples = samples
-        return load_robot(path), frame
+        return _robot_from_parameter(self), frame
 
     def _shape(self, equilibrium) -> list[float]:
         return equilibrium.backbone(self.samples).T.ravel().tolist()
@@ -254,12 +271,47 @@ class EnvironmentUnit(Unit):
         self._degree = len(sphere.coefficients)
 
     def _configure(self):
-        self.sphere = SoftSphere(centre=tuple(self.parameter(f"centre_{c}_m") for c in "xyz"),
-                                 radius=self.parameter("radius_m"),
-                                 coefficients=tuple(self.parameter(f"a{i}_N_per_m{i}") for i in range(1, self._degree + 1)))
+        self.sphere = _sphere_from_parameters(self, self._degree)
 
     def _solve(self, x):
         return self.sphere.force(x).tolist() + [self.sphere.penetration(x)]
+
+
+class ContactRobotUnit(Unit):
+    """The robot pressing on a soft sphere, the contact resolved inside the step; the readings are
+    the true base loads plus Gaussian noise of the ``*_std_*`` parameters (seeded)."""
+
+    def __init__(self, robot_file, sphere: SoftSphere, reading_std=(0.0,) * 4, noise_seed: int = 0,
+                 start_force=(0.0,) * 3, resources=None):
+        super().__init__(contact_robot_table(str(robot_file), sphere.centre, sphere.radius, sphere.coefficients,
+                                             reading_std, noise_seed, start_force), resources)
+        self._degree = len(sphere.coefficients)
+
+    def _configure(self):
+        self.robot = _robot_from_parameter(self)
+        self.sphere = _sphere_from_parameters(self, self._degree)
+        self.reading_std = np.array([check_finite(name, self.parameter(name)) for name in READING_STD])
+        if np.any(self.reading_std < 0):
+            raise InvalidInputError("tau_*_std", self.reading_std.tolist(), ">= 0")
+        self.rng = np.random.default_rng(self.parameter("noise_seed"))
+        self.start_force = np.array([check_finite(f"start_contact_force_{c}_N", self.parameter(f"start_contact_force_{c}_N"))
+                                     for c in "xyz"])
+        self.last = None
+
+    def readings(self, tau_b) -> list[float]:
+        """The base-load sensors: the true loads plus the noise."""
+        return (np.asarray(tau_b) + self.rng.normal(size=4) * self.reading_std).tolist()
+
+    def _solve(self, x):
+        guess = self.last
+        if guess is None and self.start_force.any():  # the branch near the given contact force
+            guess = forward(self.robot, x[:4], self.start_force, frame="spatial")
+        eq = forward_in_contact(self.robot, x[:4], self.sphere, guess=guess)
+        if not eq.converged:
+            raise StepFailure(f"contact solve did not converge: {eq.message} (residual {eq.residual_norm:.3g})",
+                              eq.residual_norm)
+        self.last = eq
+        return self.readings(eq.tau_b) + eq.tip_position.tolist() + eq.tip_force.tolist() + [True, eq.residual_norm]
 
 
 def _call_exception(function: str, status: int) -> Exception:

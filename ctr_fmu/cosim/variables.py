@@ -31,6 +31,7 @@ TAU_B = (
     ("tau_a1_Nm", "N.m", "torque about +x on the outer tube's base"),
     ("tau_a2_Nm", "N.m", "torque about +x on the inner tube's base"),
 )
+READING_STD = ("tau_D1_std_N", "tau_D2_std_N", "tau_a1_std_Nm", "tau_a2_std_Nm")
 TIP_FORCE = tuple((f"tip_force_{c}_N", "N", f"tip force, {c} component in the unit's frame") for c in "xyz")
 TIP_POSITION = tuple((f"tip_{c}_m", "m", f"tip position, {c} (spatial frame at the orifice)") for c in "xyz")
 
@@ -159,18 +160,44 @@ def robot_table(robot_file: str = "table1.toml", shape_samples: int = 50, frame:
                                      "shape-row residual / (EI1 + EI2) of the forward solve")))
 
 
+def _sphere_parameters(centre, radius: float, coefficients) -> tuple[Variable, ...]:
+    """``centre_{x,y,z}_m``, ``radius_m``, ``a<i>_N_per_m<i>`` (the count of coefficients is structural)."""
+    params = tuple(Variable(f"centre_{c}_m", "Real", "parameter", float(x), "m", f"sphere centre, {c}")
+                   for c, x in zip("xyz", centre))
+    params += (Variable("radius_m", "Real", "parameter", float(radius), "m", "sphere radius"),)
+    return params + tuple(Variable(f"a{i}_N_per_m{i}", "Real", "parameter", float(a), f"N/m{i}" if i > 1 else "N/m",
+                                   f"coefficient of s^{i} in the force polynomial P_n(s)")
+                          for i, a in enumerate(coefficients, start=1))
+
+
 def environment_table(centre, radius: float, coefficients) -> VariableTable:
     """Soft-sphere unit (seed eqs. 18-20): tip position in, spatial tip force and penetration out.
 
     The start values are the sphere's (SI); the number of polynomial coefficients is structural.
     """
-    params = tuple(Variable(f"centre_{c}_m", "Real", "parameter", float(x), "m", f"sphere centre, {c}")
-                   for c, x in zip("xyz", centre))
-    params += (Variable("radius_m", "Real", "parameter", float(radius), "m", "sphere radius"),)
-    params += tuple(Variable(f"a{i}_N_per_m{i}", "Real", "parameter", float(a), f"N/m{i}" if i > 1 else "N/m",
-                             f"coefficient of s^{i} in the force polynomial P_n(s)")
-                    for i, a in enumerate(coefficients, start=1))
     outputs = tuple(Variable(f"tip_force_{c}_N", "Real", "output", None, "N", f"contact force on the tip, spatial {c}")
                     for c in "xyz")
     outputs += (Variable("penetration_m", "Real", "output", None, "m", "R - D: depth of the tip inside the sphere"),)
-    return VariableTable("environment", params + _signals(TIP_POSITION, "input", (0.0,) * 3) + outputs)
+    return VariableTable("environment", _sphere_parameters(centre, radius, coefficients)
+                         + _signals(TIP_POSITION, "input", (0.0,) * 3) + outputs)
+
+
+def contact_robot_table(robot_file: str, centre, radius: float, coefficients, reading_std=(0.0,) * 4,
+                        noise_seed: int = 0, start_force=(0.0,) * 3) -> VariableTable:
+    """Robot pressing on a soft sphere (the forward problem with the sphere's reaction as the tip
+    force): ``q_b`` in; the base-load readings (true loads plus Gaussian noise), tip and true
+    contact force out. ``start_contact_force``: where the first contact solve starts (contact
+    equilibria are not unique: it selects the branch)."""
+    params = (Variable("robot_file", "String", "parameter", str(robot_file), "",
+                       "robot description (TOML); a relative path is looked up in the unit's resources directory"),)
+    params += _sphere_parameters(centre, radius, coefficients)
+    params += tuple(Variable(std_name, "Real", "parameter", float(sd), unit, f"standard deviation of the {name} reading noise")
+                    for std_name, (name, unit, _), sd in zip(READING_STD, TAU_B, reading_std))
+    params += (Variable("noise_seed", "Integer", "parameter", int(noise_seed), "", "seed of the reading noise"),)
+    params += tuple(Variable(f"start_contact_force_{c}_N", "Real", "parameter", float(f), "N",
+                             f"contact force the first solve starts from, spatial {c}") for c, f in zip("xyz", start_force))
+    outputs = _signals(TAU_B, "output") + _signals(TIP_POSITION, "output") + tuple(
+        Variable(f"contact_force_{c}_N", "Real", "output", None, "N", f"true contact force, spatial {c}") for c in "xyz")
+    outputs += (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
+                Variable("residual_norm", "Real", "output", None, "", "residual of the contact solve"))
+    return VariableTable("robot", params + _signals(Q_B, "input", Q_B_START) + outputs)
