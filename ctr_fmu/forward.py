@@ -135,7 +135,7 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         return follow(robot, np.array([start, q_b]), np.zeros(3), frame=frame, variant=variant, tol=tol,
                       max_iter=max_iter, max_time=max_time)
 
-    result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, variant == "energy", rotate), 0.0, None
+    result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, rotate), 0.0, None
     if result.converged:
         result, lam, good = _ramp(attempt, result, exact_jacobian)
     eq = _equilibrium(model, q_b, force, result, total["it"])
@@ -148,15 +148,16 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     return replace(eq, load_factor=lam, last_good=last_good)
 
 
-def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, check_stability: bool, rotate) -> newton.NewtonResult:
-    """The unloaded equilibrium: Newton from :func:`unloaded_guess`; if that fails, or (energy
-    variant, bases not aligned) converges to an unstable state (e.g. near the planar state of
-    opposed precurvatures), the branch reached by ``rotate(start)``: following the base rotation
-    quasi-statically from the alignment ``start`` (:func:`aligned`) to ``q_b``."""
+def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, rotate) -> newton.NewtonResult:
+    """The unloaded equilibrium: Newton from :func:`unloaded_guess`; if that fails, or (bases not
+    aligned) converges to an unstable state (e.g. near the planar state of opposed precurvatures),
+    the branch reached by ``rotate(start)``: following the base rotation quasi-statically from the
+    alignment ``start`` (:func:`aligned`) to ``q_b``. Unloaded, the shape rows of both variants
+    are the gradient of the elastic energy, so their Jacobian is its Hessian."""
     r = attempt(0.0, unloaded_guess(robot, q_b), None)
     start = aligned(robot, q_b)
     at_alignment = abs(start[3] - q_b[3]) < 1e-12  # the guess is exact there
-    if r.converged and check_stability and not at_alignment:
+    if r.converged and not at_alignment:
         r.jacobian = exact_jacobian(0.0, r.x)  # exact at the solution: also the ramp's best start
         stable = not _unstable(r.jacobian)
     else:
