@@ -194,7 +194,8 @@ def cmd_scenario(args):
     progress = (lambda line: print(line, file=sys.stderr)) if args.json else print
     t0 = time.perf_counter()
     try:
-        job, per, track = run(args.scenario, out=out, plant=args.plant, fmu=args.fmu, progress=progress)
+        job, per, track = run(args.scenario, out=out, plant=args.plant, fmu=args.fmu, progress=progress,
+                              reading_noise=args.reading_noise_n)
     except RuntimeError as exc:  # a stage that cannot go on says why, with no traceback
         print(f"error: {exc}", file=sys.stderr)
         return 1
@@ -284,6 +285,9 @@ def build_parser():
                    help="the robot in the loop: the GVS model, or the Pinocchio rigid-link model")
     p.add_argument("--fmu", action="store_true", help="run the estimator of the control loop as a built FMI 2.0 FMU")
     p.add_argument("--json", action="store_true", help="print the summary as JSON (progress goes to stderr)")
+    p.add_argument("--reading-noise-n", type=float, default=None,
+                   help="Gaussian noise on the force readings in every stage (N; torques: x lever_arm_mm), "
+                        "replacing the file's navigation.reading_noise_n")
     p.set_defaults(func=cmd_scenario)
 
     p = sub.add_parser("bench", help="timing benchmark (same as python -m ctr_fmu.bench)")

@@ -87,7 +87,8 @@ def _line_search(fun, x, step, norm, scale, exact):
     while step is not None and lam >= 1.0 / 64:
         x_new = x + lam * step
         f_new = fun(x_new)
-        norm_new = float(np.linalg.norm(f_new)) / scale
+        with np.errstate(over="ignore", invalid="ignore"):  # a trial far off may overflow: rejected below
+            norm_new = float(np.linalg.norm(f_new)) / scale
         if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
             return True, x_new, f_new, norm_new
         if not exact:

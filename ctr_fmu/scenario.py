@@ -17,7 +17,7 @@ in unit-suffixed keys.
 from __future__ import annotations
 
 import tempfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -51,6 +51,7 @@ class ScenarioConfig:
     contact_threshold: float  # N
     contact_significance: float  # how many reading stds the force must move the readings by (noisy readings)
     reading_std: np.ndarray  # (4,) N, N, N m, N m: noise of the base-load readings
+    lever_arm: float  # m: torque noise = force noise x lever arm
     noise_seed: int
     method: str
     palpation_depth: float  # m
@@ -97,6 +98,7 @@ def load_scenario(path) -> ScenarioConfig:
                         coefficients=tuple(sp.get("force_coefficients_n_per_m_i", ())))
     d = np.asarray(nav.get("start_d_mm", [np.nan, np.nan]), float) * 1e-3
     a = np.radians(np.asarray(nav.get("start_alpha_deg", [0.0, 0.0]), float))
+    lever_arm = check_finite("navigation.lever_arm_mm", nav.get("lever_arm_mm", 10.0)) * 1e-3
     method = nav.get("method", "summed")
     if method not in ("lm", "summed"):
         raise InvalidInputError("navigation.method", method, "'lm' or 'summed'")
@@ -106,8 +108,8 @@ def load_scenario(path) -> ScenarioConfig:
         steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
         contact_significance=check_finite("navigation.contact_significance", nav.get("contact_significance", 3.0)),
-        reading_std=reading_std(check_finite("navigation.reading_noise_n", nav.get("reading_noise_n", 0.0)),
-                                check_finite("navigation.lever_arm_mm", nav.get("lever_arm_mm", 10.0)) * 1e-3),
+        reading_std=reading_std(check_finite("navigation.reading_noise_n", nav.get("reading_noise_n", 0.0)), lever_arm),
+        lever_arm=lever_arm,
         noise_seed=_int(nav, "noise_seed", "navigation", 0) if "noise_seed" in nav else 0,
         method=method,
         palpation_depth=check_finite("perception.palpation_depth_mm", per.get("palpation_depth_mm")) * 1e-3,
@@ -385,13 +387,17 @@ def hybrid_control(job, per: Perception, fmu: bool = False, log=None) -> Trackin
 
 
 def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, plant: str = "gvs",
-        fmu: bool = False):
+        fmu: bool = False, reading_noise: float | None = None):
     """Run navigation, perception and (``control``) hybrid control; return
-    ``(Intervention, Perception or None, Tracking or None)``."""
+    ``(Intervention, Perception or None, Tracking or None)``. ``reading_noise`` (N): replaces the
+    file's ``navigation.reading_noise_n`` (the torques get it times ``lever_arm_mm``)."""
     cfg = load_scenario(path)
+    if reading_noise is not None:
+        cfg = replace(cfg, reading_std=reading_std(check_finite("reading_noise", reading_noise), cfg.lever_arm))
     job = Intervention(cfg, plant)
     progress(f"plant: {'GVS model' if plant == 'gvs' else 'Pinocchio rigid-link model (reference/rigid_link.py)'}"
-             " in contact with the true sphere; estimator and controller: GVS model")
+             " in contact with the true sphere; estimator and controller: GVS model; reading noise "
+             f"{cfg.reading_std[0]:g} N, {cfg.reading_std[2]:g} N m")
     progress(f"[1/3] navigation through {len(cfg.waypoints)} way-points ...")
     touched = job.navigate()
     if not touched:
@@ -418,7 +424,7 @@ def run(path=MODELS / "scenario.toml", out=None, progress=print, control=True, p
     if control:
         progress(f"[3/3] hybrid position/force control: {cfg.duration:g} s in steps of {cfg.control_step * 1e3:g} ms "
                  f"through the co-simulation master (estimator{' and robot' if plant == 'gvs' else ''}: "
-                 f"{'FMU' if fmu else 'Python component'}) ...")
+                 f"{('FMU' if fmu else 'Python component') + ('s' if plant == 'gvs' else '')}) ...")
         track = hybrid_control(job, per, fmu=fmu, log=None if out is None else out / f"{cfg.name}-control.csv")
         for line in track.plan.design.summary().splitlines():
             progress("      " + line)
