@@ -119,6 +119,12 @@ def test_required_tube_keys(j, key):
     (lambda d: d.update(colour="red"), "robot.colour"),
     (lambda d: d.pop("tube"), "tube"),
     (lambda d: d["tube"].append(d["tube"][1]), "tube"),
+    (lambda d: d.update(tube=5), "tube"),
+    (lambda d: d.update(tube=[1, 2]), "tube[0]"),
+    (lambda d: d["tube"][1].update(precurvature=5.0), "tube[1].precurvature"),
+    (lambda d: d.update(discretisation=[1, 1, 1, 1]), "discretisation"),
+    (lambda d: d.update(name=["table1"]), "name"),
+    (lambda d: d["tube"][0].update(name=5), "tube[0].name"),
 ])
 def test_robot_file_ranges_and_structure(edit, field):
     assert _field_of(edit) == field
