@@ -138,11 +138,13 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
         m.add_fmu("robot", fmus["contact"], params)
     else:
         m.add_component("robot", Component(ContactRobotUnit(robot_file, true_sphere)), params)
+    est_params = {"frame": "spatial", "method": "lm"}
+    if reading_std is not None and np.all(np.asarray(reading_std) > 0):  # the estimator weights the sensors' noise
+        est_params |= dict(zip(READING_STD, np.asarray(reading_std, dtype=float).tolist()))
     if "estimator" in fmus:
-        m.add_fmu("estimator", fmus["estimator"], {"frame": "spatial", "method": "lm"})
+        m.add_fmu("estimator", fmus["estimator"], est_params)
     else:
-        m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")),
-                        {"frame": "spatial"})
+        m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")), est_params)
     q_names = [name for name, _, _ in Q_B]
     m.connect("controller", "robot", q_names)
     m.connect("controller", "estimator", q_names)

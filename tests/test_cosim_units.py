@@ -99,13 +99,24 @@ def test_component_enforces_the_fmi2_call_sequence():
     assert err.value.status == ERROR
 
 
-def test_bad_parameter_is_an_error_at_initialisation(capsys):
+@pytest.mark.parametrize("setter, name, value, message", [
+    ("setString", "method", "newton", "invalid method = 'newton': must be one of ('lm', 'summed')"),
+    ("setReal", "tau_a1_std_Nm", 0.0, "invalid tau_a1_std_Nm = 0.0: must be > 0"),
+])
+def test_bad_parameter_is_an_error_at_initialisation(capsys, setter, name, value, message):
     c = component(EstimatorUnit(ROBOT_FILE, shape_samples=4), "estimator")
-    c.setString([c.variables.vr("method")], ["newton"])
+    getattr(c, setter)([c.variables.vr(name)], [value])
     with pytest.raises(FMICallException) as err:
         c.exitInitializationMode()
     assert err.value.status == ERROR
-    assert "configuration failed: invalid method = 'newton': must be one of ('lm', 'summed')" in capsys.readouterr().out
+    assert "configuration failed: " + message in capsys.readouterr().out
+
+
+def test_the_estimator_weights_the_configured_reading_noise():
+    c = component(EstimatorUnit(ROBOT_FILE, shape_samples=4), "estimator")
+    c.setReal([c.variables.vr("tau_D1_std_N")], [0.003])
+    c.exitInitializationMode()
+    assert c.unit.tracker.reading_std[0] == 0.003
 
 
 def test_nan_input_is_flagged_at_set_and_discarded_at_step_keeping_the_last_good_state(capsys):

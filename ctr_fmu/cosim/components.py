@@ -197,6 +197,15 @@ def _robot_from_parameter(unit: Unit):
     return load_robot(path)
 
 
+def _reading_std(unit: Unit, positive: bool) -> np.ndarray:
+    """The ``tau_*_std_*`` parameters (N, N, N m, N m), each > 0 (``positive``) or >= 0."""
+    std = np.array([check_finite(name, unit.parameter(name)) for name in READING_STD])
+    for name, sd in zip(READING_STD, std):
+        if sd < 0 or (positive and sd == 0):
+            raise InvalidInputError(name, sd, "> 0" if positive else ">= 0")
+    return std
+
+
 def _sphere_from_parameters(unit: Unit, degree: int) -> SoftSphere:
     return SoftSphere(centre=tuple(unit.parameter(f"centre_{c}_m") for c in "xyz"), radius=unit.parameter("radius_m"),
                       coefficients=tuple(unit.parameter(f"a{i}_N_per_m{i}") for i in range(1, degree + 1)))
@@ -233,7 +242,7 @@ class EstimatorUnit(_ModelUnit):
         method = self.parameter("method")
         if method not in METHODS:
             raise InvalidInputError("method", method, f"one of {METHODS}")
-        self.tracker = EstimatorTracker(robot, method=method, frame=frame)
+        self.tracker = EstimatorTracker(robot, method=method, frame=frame, reading_std=_reading_std(self, positive=True))
 
     def _solve(self, x):
         est = self.tracker.step(x[:4], x[4:8])
@@ -290,9 +299,7 @@ class ContactRobotUnit(Unit):
     def _configure(self):
         self.robot = _robot_from_parameter(self)
         self.sphere = _sphere_from_parameters(self, self._degree)
-        self.reading_std = np.array([check_finite(name, self.parameter(name)) for name in READING_STD])
-        if np.any(self.reading_std < 0):
-            raise InvalidInputError("tau_*_std", self.reading_std.tolist(), ">= 0")
+        self.reading_std = _reading_std(self, positive=False)
         self.rng = np.random.default_rng(self.parameter("noise_seed"))
         self.start_force = np.array([check_finite(f"start_contact_force_{c}_N", self.parameter(f"start_contact_force_{c}_N"))
                                      for c in "xyz"])

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from ..estimation import DEFAULT_READING_STD
+
 TYPES = ("Real", "Integer", "Boolean", "String")
 CAUSALITIES = ("parameter", "input", "output")
 FRAMES = ("local", "spatial")
@@ -138,11 +140,18 @@ def _shape_outputs(shape_samples: int) -> tuple[Variable, ...]:
                  for name in shape_names(shape_samples))
 
 
+def _reading_std_parameters(reading_std, what: str) -> tuple[Variable, ...]:
+    return tuple(Variable(std_name, "Real", "parameter", float(sd), unit, f"standard deviation of the {name} reading noise{what}")
+                 for std_name, (name, unit, _), sd in zip(READING_STD, TAU_B, reading_std))
+
+
 def estimator_table(robot_file: str = "table1.toml", shape_samples: int = 50, method: str = "lm",
-                    frame: str = "local") -> VariableTable:
-    """Estimator unit: ``q_b`` and the four base-load readings in; tip force, tip and shape out."""
+                    frame: str = "local", reading_std=tuple(DEFAULT_READING_STD)) -> VariableTable:
+    """Estimator unit: ``q_b`` and the four base-load readings in; tip force, tip and shape out.
+    ``reading_std``: the readings' noise, which weights them (lm) and bounds a consistent misfit."""
     n = _check_samples(shape_samples)
-    return VariableTable("estimator", _parameters(robot_file, frame, n, method) + _signals(Q_B, "input", Q_B_START) + _signals(TAU_B, "input", (0.0,) * 4)
+    params = _parameters(robot_file, frame, n, method) + _reading_std_parameters(reading_std, " (weights the fit)")
+    return VariableTable("estimator", params + _signals(Q_B, "input", Q_B_START) + _signals(TAU_B, "input", (0.0,) * 4)
                          + _signals(TIP_FORCE, "output") + _signals(TIP_POSITION, "output") + _shape_outputs(n)
                          + (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
                             Variable("residual_norm", "Real", "output", None, "",
@@ -191,8 +200,7 @@ def contact_robot_table(robot_file: str, centre, radius: float, coefficients, re
     params = (Variable("robot_file", "String", "parameter", str(robot_file), "",
                        "robot description (TOML); a relative path is looked up in the unit's resources directory"),)
     params += _sphere_parameters(centre, radius, coefficients)
-    params += tuple(Variable(std_name, "Real", "parameter", float(sd), unit, f"standard deviation of the {name} reading noise")
-                    for std_name, (name, unit, _), sd in zip(READING_STD, TAU_B, reading_std))
+    params += _reading_std_parameters(reading_std, " (added to the true load)")
     params += (Variable("noise_seed", "Integer", "parameter", int(noise_seed), "", "seed of the reading noise"),)
     params += tuple(Variable(f"start_contact_force_{c}_N", "Real", "parameter", float(f), "N",
                              f"contact force the first solve starts from, spatial {c}") for c, f in zip("xyz", start_force))
