@@ -49,7 +49,6 @@ OBSERVABILITY_LIMIT = 1e8
 MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
 MULTISTART_NEAR = 1.0  # N: then along every force direction, both ways
 MULTISTART_FAR = 3.0  # N: then along the two stronger directions, both ways
-PLAUSIBLE_FIT = 1.0  # weighted misfit that reading noise explains: no near and far starts beyond it
 MULTISTART_ITERATIONS = 40  # iteration budget of each extra start
 EXACT_FIT = 1e-6  # weighted misfit below which the readings are reproduced (noise-free data)
 RESTORE_TOL = 1e-3  # restoration tolerance near the optimum, relative to the forward tolerance
@@ -273,9 +272,10 @@ def _start_and_solve(model, q_b, q_s0, F0, tau_b, sigma, tol, max_iter, left):
 
 def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
     """Cold start: Levenberg-Marquardt from the unloaded state, then (until one fits the readings
-    exactly) from equilibria loaded along the readings' weakest force direction, then (unless one
-    fits within ``PLAUSIBLE_FIT``) along every direction by ``MULTISTART_NEAR`` and along the two
-    stronger ones by ``MULTISTART_FAR``; the smallest misfit wins.
+    exactly) from equilibria loaded along the readings' weakest force direction, along every
+    direction by ``MULTISTART_NEAR`` and along the two stronger ones by ``MULTISTART_FAR``; the
+    smallest misfit wins. Noisy readings, which no start fits exactly, run every start: that is
+    what the uniqueness check needs (a misfit within the noise says nothing of other solutions).
 
     Far from the unloaded state (large follower loads) the misfit has spurious local minima along
     the force direction the readings see least; starting on both sides of it finds the basin of
@@ -283,7 +283,10 @@ def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
     have spurious minima within a few reading_std of fitting, next to the unloaded state, along
     the other directions (found by ``python -m ctr_fmu.campaign``: noise-free readings, a cold
     estimate 0.45-4.2 N off that called itself unique); the near and far starts find the true
-    basin there. Returns the best solution and the forces of the other consistent ones.
+    basin there; a planar robot under an in-plane force has two informative readings for two
+    unknowns, and a second solution 0.01 reading_std from fitting that only these starts reveal
+    (found by the property tests). Returns the best solution and the forces of the other
+    consistent ones.
     """
     t0 = time.perf_counter()
     directions = np.linalg.svd(_sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2]
@@ -293,8 +296,6 @@ def _multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time):
     results, total = [], 0
     with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
         for k, F0 in enumerate(starts):
-            if k == 1 + len(MULTISTART_FORCES) and any(r[3] and r[4] <= PLAUSIBLE_FIT for r in results):
-                break
             budget = max_iter if k == 0 else min(max_iter, MULTISTART_ITERATIONS)
             r = _start_and_solve(model, q_b, q_s0, F0, tau_b, sigma, tol, budget, max_time - (time.perf_counter() - t0))
             if r is None:

@@ -10,7 +10,7 @@ and loads are drawn from the same ranges as the campaign's (:mod:`ctr_fmu.campai
 import time
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import ctr_fmu
@@ -56,8 +56,20 @@ def test_forward_converges_truthfully_or_says_it_did_not(state):
         assert np.isclose(eq.residual_norm, true_norm, rtol=1e-6, atol=1e-14) or eq.residual_norm > 1e-10
 
 
+def _planar_robot():
+    """Found by this test: coplanar tubes under an in-plane force, where the two informative
+    readings (tau_D1, tau_D2) have a second solution 0.01 reading_std from fitting."""
+    pc = ctr_fmu.Precurvature
+    outer = ctr_fmu.Tube("outer", 0.24572523807306823, 0.0007, 0.0008, 40e9, 40e9 / 2.6, 6450.0,
+                         pc((2.5614341043350306, 0.0), 0.0, np.pi))
+    inner = ctr_fmu.Tube("inner", 0.2957252380730682, 0.00017494109243079367, 0.0006476528880002885, 40e9,
+                         40e9 / 2.6, 6450.0, pc((1.2305351614629827, 14.561817061270318), 0.0, 0.0001))
+    return ctr_fmu.Robot(tubes=(outer, inner))
+
+
 @SETTINGS
 @given(states())
+@example(state=(_planar_robot(), np.array([0.01, 0.015, 0.0, 0.0]), np.array([-0.6382011151096858, 0.0, 0.0]), "spatial"))
 def test_estimation_round_trip_or_honest_failure(state):
     robot, q_b, force, frame = state
     eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
