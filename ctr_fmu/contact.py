@@ -11,11 +11,14 @@ and, if that fails, by continuation in a factor scaling the environment's force 
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from . import newton
+from .environment import SoftSphere
 from .equilibrium import Equilibrium
-from .errors import InvalidInputError
+from .errors import InvalidInputError, check_solver_limits
 from .forward import TOL, _gravity_key, forward, make_equilibrium, static_model, stiffness_scale
 from .robot import Robot, validate_q_b
 
@@ -61,21 +64,31 @@ def contact_stiffness_margin(eq: Equilibrium, sphere) -> float:
 
 
 def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = "energy", gravity=None,
-                       tol: float = TOL, max_iter: int = 50) -> Equilibrium:
+                       tol: float = TOL, max_iter: int = 50, max_time: float = 30.0) -> Equilibrium:
     """Equilibrium of the robot at ``q_b`` pressing on ``sphere`` (a :class:`~ctr_fmu.environment.SoftSphere`).
 
-    The returned equilibrium's ``tip_force`` is the contact force in the spatial frame.
+    The returned equilibrium's ``tip_force`` is the contact force in the spatial frame. ``guess``:
+    an :class:`Equilibrium` of the same robot (its shape, and its tip force if spatial, start
+    Newton: contact equilibria are not unique, the guess selects the branch) or None (the free
+    equilibrium). ``max_time`` (s) bounds the whole call.
     """
     q_b = validate_q_b(robot, q_b)
+    if not isinstance(sphere, SoftSphere):
+        raise InvalidInputError("sphere", type(sphere).__name__, "a ctr_fmu.environment.SoftSphere")
+    if guess is not None and not (isinstance(guess, Equilibrium) and guess.robot == robot):
+        raise InvalidInputError("guess", type(guess).__name__, "None or an Equilibrium of the same robot")
+    check_solver_limits(tol, max_iter, max_time)
+    deadline = time.perf_counter() + max_time
     model = static_model(robot, "spatial", variant, _gravity_key(gravity))
     EI = stiffness_scale(robot)
     n = model.nq - 4
-    if isinstance(guess, Equilibrium) and guess.robot == robot:
+    if guess is not None:
         start = guess if guess.frame == "spatial" else forward(robot, q_b, np.zeros(3), frame="spatial",
-                                                               guess=guess, variant=variant, gravity=gravity)
+                                                               guess=guess, variant=variant, gravity=gravity,
+                                                               max_time=max_time)
         y0 = np.concatenate([start.q_s, start.tip_force if guess.frame == "spatial" else np.zeros(3)])
     else:
-        start = forward(robot, q_b, np.zeros(3), frame="spatial", variant=variant, gravity=gravity)
+        start = forward(robot, q_b, np.zeros(3), frame="spatial", variant=variant, gravity=gravity, max_time=max_time)
         y0 = np.concatenate([start.q_s, np.zeros(3)])
 
     def solve(lam, y_init):
@@ -93,7 +106,8 @@ def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = 
             dF = lam * sphere_force_jacobian(sphere, ev.g_tip[:3, 3])
             return np.block([[A / EI, B / EI], [-dF @ Jr, np.eye(3)]])
 
-        return newton.solve(fun, jac, y_init, scale=1.0, tol=tol, max_iter=max_iter)
+        return newton.solve(fun, jac, y_init, scale=1.0, tol=tol, max_iter=max_iter,
+                            max_time=max(deadline - time.perf_counter(), 1e-9))
 
     r = solve(1.0, y0)
     total = r.iterations

@@ -8,6 +8,7 @@ secant predictor, warm start and step-size control (note 6.5).
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from functools import lru_cache
 
@@ -16,6 +17,7 @@ import numpy as np
 from . import newton
 from .bases import evaluate as evaluate_basis
 from .equilibrium import Equilibrium
+from .errors import check_solver_limits
 from .layout import B13, B24, FP_C, FP_S, model_arrays
 from .residual import StaticModel, check_vector
 from .robot import Robot, validate_q_b
@@ -104,19 +106,25 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     vector of shape coordinates. Without a guess, or if the warm start fails, the load is ramped
     from the unloaded state; if Newton cannot find a stable one from :func:`unloaded_guess`, it is
     reached by rotating the bases from their torsion-free alignment (:func:`aligned`). The result
-    has ``converged=False`` and its residual if no solution within ``tol`` was found; then
+    has ``converged=False`` and its residual if no solution within ``tol`` was found (or none within
+    ``max_time`` s, which bounds the whole call, ramp included); then
     ``load_factor`` says how much of the load the ramp carried in equilibrium and ``last_good``
     is that equilibrium (:class:`Equilibrium`).
     """
     q_b = validate_q_b(robot, q_b)
     force = check_vector("tip_force", tip_force, 3)
+    check_solver_limits(tol, max_iter, max_time)
     model = static_model(robot, frame, variant, _gravity_key(gravity))
     n = model.nq - 4
     cols = model.shape_cols
     total = {"it": 0}
+    deadline = time.perf_counter() + max_time  # for the whole call: every solve gets what is left
+
+    def remaining():
+        return max(deadline - time.perf_counter(), 1e-9)
 
     def attempt(lam, x0, B, at=q_b):
-        r = solve_shape(model, at, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=max_time)
+        r = solve_shape(model, at, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=remaining())
         total["it"] += r.iterations
         return r
 
@@ -133,7 +141,7 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         from .quasistatic import follow  # built on this module
 
         return follow(robot, np.array([start, q_b]), np.zeros(3), frame=frame, variant=variant, tol=tol,
-                      max_iter=max_iter, max_time=max_time)
+                      max_iter=max_iter, max_time=remaining())
 
     result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, rotate), 0.0, None
     if result.converged:

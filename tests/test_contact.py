@@ -78,3 +78,25 @@ def test_contact_stiffness_margin_is_the_stability_of_the_total_potential(robot,
         H = A - J.T @ sphere_force_jacobian(s, eq.tip_position) @ J
         signs.append((np.sign(contact_stiffness_margin(eq, s)), np.sign(np.linalg.eigvalsh(0.5 * (H + H.T))[0])))
     assert signs == [(1.0, 1.0), (-1.0, -1.0)]
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    (dict(sphere=(0.1, 0.2, 0.0)), "sphere"),
+    (dict(guess=np.zeros(20)), "guess"),
+    (dict(max_time=float("nan")), "max_time"),
+    (dict(tol=0.0), "tol"),
+])
+def test_contact_bad_arguments_name_the_field(robot, sphere, kwargs, field):
+    args = dict(sphere=sphere) | kwargs
+    with pytest.raises(ctr_fmu.InvalidInputError, match=field):
+        forward_in_contact(robot, TABLE2_Q_B, args.pop("sphere"), **args)
+
+
+def test_forward_time_limit_bounds_the_whole_call(robot):
+    """A load that needs ramping, with far too little time: not converged, and said so."""
+    import time
+
+    t0 = time.perf_counter()
+    eq = ctr_fmu.forward(robot, TABLE2_Q_B, [4.0, -5.0, 5.0], max_time=1e-3)
+    assert time.perf_counter() - t0 < 2.0  # a bound, not a benchmark: the full ramp takes ~0.1 s, 1 ms -> ~5 ms
+    assert not eq.converged and "time limit" in eq.message
