@@ -82,6 +82,13 @@ def _int(table, key, where, lo):
     return v
 
 
+def _non_negative(table, key, where, default):
+    v = check_finite(f"{where}.{key}", table.get(key, default))
+    if v < 0:
+        raise InvalidInputError(f"{where}.{key}", v, ">= 0")
+    return v
+
+
 def load_scenario(path) -> ScenarioConfig:
     """Read and validate an intervention scenario file."""
     path = Path(path)
@@ -107,7 +114,7 @@ def load_scenario(path) -> ScenarioConfig:
         waypoints=_vectors(nav, "waypoints_mm", "navigation", 3, 1e-3),
         steps_per_segment=_int(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
-        contact_significance=check_finite("navigation.contact_significance", nav.get("contact_significance", 3.0)),
+        contact_significance=_non_negative(nav, "contact_significance", "navigation", 3.0),
         reading_std=reading_std(check_finite("navigation.reading_noise_n", nav.get("reading_noise_n", 0.0)), lever_arm),
         lever_arm=lever_arm,
         noise_seed=_int(nav, "noise_seed", "navigation", 0) if "noise_seed" in nav else 0,

@@ -100,7 +100,8 @@ def test_bad_scenario_fields(tmp_path):
     good = reduced_scenario(tmp_path).read_text()
     for old, new, field in (("steps_per_segment = 12", "steps_per_segment = 0", "steps_per_segment"),
                             ("rigid_link_links = 100", "rigid_link_links = 2", "rigid_link_links"),
-                            ("ki_gain = 0.3", "ki_gain = nan", "ki_gain")):
+                            ("ki_gain = 0.3", "ki_gain = nan", "ki_gain"),
+                            ("contact_significance = 3.0", "contact_significance = -1.0", "contact_significance")):
         (tmp_path / "bad.toml").write_text(good.replace(old, new))
         with pytest.raises(InvalidInputError, match=field):
             load_scenario(tmp_path / "bad.toml")
