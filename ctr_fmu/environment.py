@@ -62,3 +62,12 @@ class SoftSphere:
         if D == 0.0:
             raise InvalidInputError("tip", tuple(tip), "away from the sphere's centre (the radial direction is undefined there)")
         return self.field(self.radius - D) * r / D
+
+
+def tangent_basis(normal) -> tuple[np.ndarray, np.ndarray]:
+    """Unit vectors ``t1, t2`` with ``(t1, t2, n)`` a right-handed orthonormal frame, ``n`` the
+    unit ``normal`` (``t1`` horizontal unless ``n`` is nearly vertical)."""
+    n = np.asarray(normal, dtype=float)
+    t1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
+    t1 /= np.linalg.norm(t1)
+    return t1, np.cross(n, t1)

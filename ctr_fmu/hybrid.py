@@ -26,7 +26,7 @@ from .cosim.components import Component, ContactRobotUnit, EstimatorUnit, StepFa
 from .cosim.master import Master
 from .cosim.variables import Q_B, READING_STD, TAU_B, TIP_FORCE, TIP_POSITION, Variable, VariableTable, _signals
 from .description import load_robot
-from .environment import SoftSphere
+from .environment import SoftSphere, tangent_basis
 from .force_control import DiscretePI, ForceLoopDesign
 from .inverse import inverse_kinematics
 
@@ -42,9 +42,7 @@ class PathSpec:
 
     def direction(self, t: float) -> np.ndarray:
         n0 = self.normal
-        t1 = np.cross(n0, [0.0, 0.0, 1.0]) if abs(n0[2]) < 0.9 else np.cross(n0, [1.0, 0.0, 0.0])
-        t1 /= np.linalg.norm(t1)
-        t2 = np.cross(n0, t1)
+        t1, t2 = tangent_basis(n0)
         w = 2 * np.pi / self.period
         v = n0 + np.tan(self.semi_axes[0]) * (np.cos(w * t) - 1.0) * t1 + np.tan(self.semi_axes[1]) * np.sin(w * t) * t2
         return v / np.linalg.norm(v)

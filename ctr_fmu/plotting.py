@@ -14,20 +14,30 @@ def plot_robots(equilibria, path, labels=None, title="CTR equilibria"):
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     for k, eq in enumerate(equilibria):
-        inner = eq.backbone(120) * 1e3
-        outer = eq.outer_backbone(80) * 1e3
+        inner = _draw_tubes(ax, eq, legend=k == 0)
         lab = labels[k] if labels else None
-        ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5,
-                label="inner tube" if k == 0 else None)
-        ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8,
-                label="outer tube" if k == 0 else None)
         ax.scatter(*inner[-1], color=plt.cm.tab10(k % 10), s=25, label=lab and f"tip, F = {lab} N")
     ax.scatter([0], [0], [0], color="tab:blue", s=60, marker="o", label="orifice")
+    return _finish_3d(fig, ax, title, np.concatenate([eq.backbone(60) for eq in equilibria]) * 1e3, path)
+
+
+def _draw_tubes(ax, eq, legend: bool) -> np.ndarray:
+    """The inner tube (red) and the outer tube (green) of an equilibrium; returns the inner one (mm)."""
+    inner = eq.backbone(120) * 1e3
+    outer = eq.outer_backbone(80) * 1e3
+    ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5, label="inner tube" if legend else None)
+    ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8,
+            label="outer tube" if legend else None)
+    return inner
+
+
+def _finish_3d(fig, ax, title, points, path):
+    """Axis labels (mm), equal axes around ``points``, legend; save to ``path`` and close."""
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.set_title(title)
-    _equal_axes(ax, np.concatenate([eq.backbone(60) for eq in equilibria]) * 1e3)
+    _equal_axes(ax, points)
     ax.legend(loc="upper left", fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
@@ -50,11 +60,7 @@ def plot_perception(job, perception, path):
     rows = job.log.rows
     nav = np.array([r["est_tip"] for r in rows if r["stage"] == "navigation"]) * 1e3
     ax.plot(nav[:, 0], nav[:, 1], nav[:, 2], color="k", lw=2.5, label="navigation (estimated tip)")
-    shape = job.estimate.equilibrium  # the estimated shape: what the robot knows of itself
-    inner = shape.backbone(120) * 1e3
-    outer = shape.outer_backbone(80) * 1e3
-    ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5, label="inner tube")
-    ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8, label="outer tube")
+    inner = _draw_tubes(ax, job.estimate.equilibrium, legend=True)  # the estimated shape: what the robot knows
     ax.scatter([0], [0], [0], color="red", s=60, label="insertion orifice")
     c = perception.centre * 1e3
     for r in rows:
@@ -72,16 +78,8 @@ def plot_perception(job, perception, path):
         Z = centre[2] + radius * np.cos(vv)
         ax.plot_wireframe(X, Y, Z, color=colour, lw=0.4, alpha=0.6, label=lab)
     ax.scatter(*c, color="tab:cyan", s=40)
-    ax.set_xlabel("x (mm)")
-    ax.set_ylabel("y (mm)")
-    ax.set_zlabel("z (mm)")
-    ax.set_title("Navigation, palpation and the perceived sphere (Fig. 5)")
-    _equal_axes(ax, np.concatenate([inner, nav, [c + perception.radius * 1e3, c - perception.radius * 1e3]]))
-    ax.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return _finish_3d(fig, ax, "Navigation, palpation and the perceived sphere (Fig. 5)",
+                      np.concatenate([inner, nav, [c + perception.radius * 1e3, c - perception.radius * 1e3]]), path)
 
 
 def plot_tracking(track, path):

@@ -24,7 +24,7 @@ import numpy as np
 
 from .contact import forward_in_contact
 from .description import load_robot, read_toml
-from .environment import SoftSphere
+from .environment import SoftSphere, tangent_basis
 from .equilibrium import Equilibrium
 from .errors import InvalidInputError, check_finite
 from .estimation import EstimatorTracker
@@ -259,9 +259,7 @@ class Intervention:
         est = self.estimate
         p0 = est.equilibrium.tip_position.copy()
         n = est.tip_force / np.linalg.norm(est.tip_force)  # out of the sphere
-        t1 = np.cross(n, [0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.cross(n, [1.0, 0.0, 0.0])
-        t1 /= np.linalg.norm(t1)
-        t2 = np.cross(n, t1)
+        t1, t2 = tangent_basis(n)
         contacts = []
         back = p0 + n * 1e-3  # lift off between palpations
         for u, v in self.cfg.palpation_offsets:

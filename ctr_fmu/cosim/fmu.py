@@ -273,14 +273,21 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
                 if unit == "estimator" else [dict(frame=f) for f in ("local", "spatial")])
     for variant in variants:
         u = (EstimatorUnit if unit == "estimator" else RobotUnit)(robot_file, shape_samples, **variant)
-        statuses = []
-        for k, (q_b, force) in enumerate(path):
-            second = forward(robot, q_b, force, frame=variant["frame"]).tau_b if unit == "estimator" else force
-            for name, value in zip(u.table.names("input"), np.concatenate([q_b, second])):
-                statuses.append(u.set(u.table.vr(name), value))
-            statuses.append(u.initialize() if k == 0 else u.step(0.0, 0.01))
-        if any(s != OK for s in statuses):
+        inputs = [np.concatenate([q_b, forward(robot, q_b, force, frame=variant["frame"]).tau_b
+                                  if unit == "estimator" else force]) for q_b, force in path]
+        if not _drive(u, inputs):
             raise RuntimeError(f"warm-up of the {unit} unit ({variant}) failed: {u.drain()}")
+
+
+def _drive(u, inputs) -> bool:
+    """Set each input vector in turn, initialising on the first and stepping on the others; True
+    if every call returned OK."""
+    statuses = []
+    for k, values in enumerate(inputs):
+        for name, value in zip(u.table.names("input"), values):
+            statuses.append(u.set(u.table.vr(name), value))
+        statuses.append(u.initialize() if k == 0 else u.step(0.0, 0.01))
+    return all(s == OK for s in statuses)
 
 
 def _warm_up_contact(robot, robot_file: Path, q_b: np.ndarray) -> None:
@@ -288,10 +295,5 @@ def _warm_up_contact(robot, robot_file: Path, q_b: np.ndarray) -> None:
     tip = forward(robot, q_b, np.zeros(3), frame="spatial").tip_position
     sphere = SoftSphere(centre=tuple(tip + np.array([0.0, 0.0, 0.023])), radius=0.025, coefficients=(25.0, 2500.0, 1e6))
     u = ContactRobotUnit(robot_file, sphere)
-    statuses = []
-    for k, dq in enumerate((0.0, 1e-4)):
-        for name, value in zip(u.table.names("input"), q_b + dq):
-            statuses.append(u.set(u.table.vr(name), value))
-        statuses.append(u.initialize() if k == 0 else u.step(0.0, 0.01))
-    if any(s != OK for s in statuses) or not abs(u.values[u.table.vr("contact_force_z_N")]) > 0.0:
+    if not _drive(u, [q_b, q_b + 1e-4]) or not abs(u.values[u.table.vr("contact_force_z_N")]) > 0.0:
         raise RuntimeError(f"warm-up of the contact unit failed: {u.drain()}")
