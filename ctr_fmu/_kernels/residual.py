@@ -122,6 +122,7 @@ class StaticModel:
         self.variant = variant
         self.gravity = np.zeros(3) if gravity is None else check_vector("gravity", gravity, 3)
         nq = self.arrays.nq
+        self.n_act = 2 * robot.n_tubes  # q_b = [D1..DN, a1..aN]: the base rows of R come first
         n_frames = robot.discretisation.steps[2] + robot.discretisation.steps[3] + 2
         self._R = np.zeros(nq)
         self._J = np.zeros((6, nq))
@@ -130,7 +131,7 @@ class StaticModel:
         self._ws = residual_workspace(nq)
         self._jac = np.zeros((nq, nq))
         self._jac_ws = jacobian_workspace(nq, n_frames, WORK_WIDTH)
-        self.shape_cols = np.arange(4, nq, dtype=np.int64)
+        self.shape_cols = np.arange(self.n_act, nq, dtype=np.int64)
         self.all_cols = np.arange(nq, dtype=np.int64)
 
     @property

@@ -18,7 +18,13 @@ from .readings import checked_reading_std
 from .result import CONSISTENCY_LIMIT, Estimate
 from .summed import solve_summed
 
-__all__ = ["estimate", "initial_state"]
+__all__ = ["estimate", "initial_state", "square_summed"]
+
+
+def square_summed(robot: Robot) -> bool:
+    """Whether the summed problem is square (two tubes: 3 summed readings, 3 force components) and
+    solved by Newton's method; beyond two tubes its N + 1 readings are fitted in least squares."""
+    return robot.n_tubes == 2
 
 
 def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "local", variant: str = "energy",
@@ -26,22 +32,24 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
              max_time: float = 30.0) -> Estimate:
     """Estimate the tip force (in ``frame``) and the shape from ``q_b`` and ``tau_b`` (SI units).
 
-    ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]`` with the sign conventions of
+    ``tau_b = [tau_D1..tau_DN N, tau_a1..tau_aN N m]`` (2N readings) with the sign conventions of
     :class:`~ctr_fmu.statics.equilibrium.Equilibrium`. ``guess`` (a previous :class:`Estimate` or an
     :class:`Equilibrium`) warm-starts the solve and is required by ``method="summed"``.
-    ``reading_std`` (4 values, default 0.01 N and 1e-4 N m) weights the readings and sets the
+    ``reading_std`` (2N values, default 0.01 N and 1e-4 N m) weights the readings and sets the
     reported covariance.
     """
     check_method(method)
     check_solver_limits(tol, max_iter, max_time)
     q_b = validate_q_b(robot, q_b)
     check_gvs_robot(robot)
-    tau_b = check_vector("tau_b", tau_b, 4)
-    sigma = checked_reading_std(reading_std)
+    tau_b = check_vector("tau_b", tau_b, 2 * robot.n_tubes)
+    sigma = checked_reading_std(reading_std, robot.n_tubes)
     model = static_model(robot, frame, variant, gravity_key(gravity))
     q_s, F, A = initial_state(robot, q_b, guess, model, method)
     alternatives = []
-    if method == "summed":
+    if method == "summed" and not square_summed(robot):
+        fit = solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, method="summed")
+    elif method == "summed":
         fit = solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
     elif guess is None:
         fit, alternatives = multistart(model, q_b, q_s, tau_b, sigma, tol, max_iter, max_time)
@@ -61,9 +69,10 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
                "(a spurious local minimum, a wrong reading_std, or unmodelled loads)")
     q = np.concatenate([q_b, q_s])
     ev = model.evaluate(q, F)
-    shape_norm = float(np.linalg.norm(ev.R[4:])) / stiffness_scale(robot)
+    shape_norm = float(np.linalg.norm(ev.R[model.n_act:])) / stiffness_scale(robot)
     converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
-    shape_jac = None if A is None else (A[4:] if method == "lm" else A[:-3, :-3] * stiffness_scale(robot))
+    square = method == "summed" and square_summed(robot)
+    shape_jac = None if A is None else (A[:-3, :-3] * stiffness_scale(robot) if square else A[model.n_act:])
     eq = make_equilibrium(model, q_b, q_s, F, ev, converged, shape_norm, it, msg, shape_jac)
     if alternatives:
         msg += (f"; {len(alternatives)} other force(s) explain the readings within {CONSISTENCY_LIMIT:g} reading_std:"
@@ -76,8 +85,9 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
 def initial_state(robot, q_b, guess, model, method):
     """Initial (q_s, F, solver Jacobian or None) from an Estimate, an Equilibrium, or the unloaded state.
 
-    The solver Jacobian is ``dR/dq_s`` ((n+4) x n) for "lm" and the scaled square Jacobian of the
-    summed system ((n+3) x (n+3)) for "summed"; it is reused only by the same method.
+    The solver Jacobian is ``dR/dq_s`` ((n+2N) x n) for "lm" (and "summed" beyond two tubes) and the
+    scaled square Jacobian of the two-tube summed system ((n+3) x (n+3)); it is reused only by the
+    same method.
     """
     if isinstance(guess, Estimate):
         eq, F = guess.equilibrium, guess.tip_force
@@ -94,7 +104,8 @@ def initial_state(robot, q_b, guess, model, method):
         raise InvalidInputError("guess", type(guess).__name__, "an Estimate, an Equilibrium or None")
     if eq.robot != robot:
         raise InvalidInputError("guess", "(another robot)", "a state of the same robot and discretisation")
-    n = model.nq - 4
-    if A is not None and A.shape != ((n + 4, n) if method == "lm" else (n + 3, n + 3)):
+    n = model.nq - model.n_act
+    square = method == "summed" and square_summed(robot)
+    if A is not None and A.shape != ((n + 3, n + 3) if square else (model.nq, n)):
         A = None
     return eq.q_s.copy(), np.array(F, dtype=float), A

@@ -25,22 +25,24 @@ NEAR_STEP = 1e-5  # relative force step below which the iterate counts as near t
 
 
 def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITERATIONS,
-             max_time: float = float("inf")) -> FitResult | None:
+             max_time: float = float("inf"), method: str = "lm") -> FitResult | None:
     """Warm tracking step: undamped constrained Gauss-Newton with Broyden updates and no
     projection, for a state close to the last solution. Returns None unless it converges
     monotonically within ``max_iter`` iterations and ``max_time`` s (the caller then runs the
-    safeguarded solver, which reports a time limit)."""
+    safeguarded solver, which reports a time limit). ``method``: the readings fitted (2N for "lm",
+    the N + 1 summed ones for "summed", see :func:`~ctr_fmu.estimation.readings.measured`)."""
     t0 = time.perf_counter()
     EI = stiffness_scale(model.robot)
-    meas = measured("lm", tau_b, sigma)
-    P = reading_rows("lm", sigma)
+    meas = measured(method, tau_b, sigma)
+    P = reading_rows(method, sigma)
+    nb = model.n_act
     ev = model.evaluate(np.concatenate([q_b, q_s]), F)
     B = model.force_jacobian(ev)
-    shape = np.linalg.norm(ev.R[4:]) / EI
+    shape = np.linalg.norm(ev.R[nb:]) / EI
     for it in range(1, max_iter + 1):
-        m = meas(ev.R[:4])
+        m = meas(ev.R[:nb])
         try:
-            u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[4:], X), A, B, ev.R, P)
+            u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[nb:], X), A, B, ev.R, P)
         except np.linalg.LinAlgError:
             return None
         dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
@@ -50,7 +52,7 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
         if time.perf_counter() - t0 > max_time:
             return None
         ev_n = model.evaluate(np.concatenate([q_b, q_s + dq]), F + dF)
-        shape_n = np.linalg.norm(ev_n.R[4:]) / EI
+        shape_n = np.linalg.norm(ev_n.R[nb:]) / EI
         if not np.isfinite(ev_n.R).all() or (shape_n > max(shape, tol) and it > 1):
             return None
         B_n = model.force_jacobian(ev_n)
@@ -60,17 +62,20 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
     return None
 
 
-def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_limit=None) -> FitResult:
+def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_limit=None,
+             method: str = "lm") -> FitResult:
     """Constrained Gauss-Newton / Levenberg-Marquardt on (q_s, F) (module docstring).
 
     Every trial point is first restored onto the equilibrium manifold (a few Newton corrections of
     the shape rows at fixed F with the current factorised ``A_s``) and judged by its reading misfit
-    alone, so the iteration converges to the constrained least-squares optimum.
+    alone, so the iteration converges to the constrained least-squares optimum. ``method`` chooses
+    the readings fitted, as in :func:`track_lm`.
     """
     t0 = time.perf_counter()
     EI = stiffness_scale(model.robot)
-    meas = measured("lm", tau_b, sigma)
-    P = reading_rows("lm", sigma)
+    meas = measured(method, tau_b, sigma)
+    P = reading_rows(method, sigma)
+    nb = model.n_act
 
     def restore(q_s, F, lu, tight):
         """Project (q_s, F) onto the equilibrium manifold: chord steps, else quasi-Newton steps.
@@ -83,26 +88,26 @@ def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_
         start, previous = q_s, np.inf
         for _ in range(6):
             R = model.residual(np.concatenate([q_b, q_s]), F)
-            norm = np.linalg.norm(R[4:]) / EI if np.isfinite(R).all() else np.inf
+            norm = np.linalg.norm(R[nb:]) / EI if np.isfinite(R).all() else np.inf
             if norm <= tight:
                 break
             if not norm < previous:  # not contracting
                 q_s = start
                 break
             previous = norm
-            q_s = q_s - scipy.linalg.lu_solve(lu, R[4:])
+            q_s = q_s - scipy.linalg.lu_solve(lu, R[nb:])
         if norm > tight:
             r = solve_shape(model, q_b, F, q_s, A_shape[0], tol=tight, max_iter=30)
             if not r.converged:
                 return q_s, None, np.inf
             q_s = r.x
         ev = model.evaluate(np.concatenate([q_b, q_s]), F)
-        m = meas(ev.R[:4])
+        m = meas(ev.R[:nb])
         return q_s, ev, float(m @ m)
 
     ev = model.evaluate(np.concatenate([q_b, q_s]), F)
-    m = meas(ev.R[:4])
-    phi = float(m @ m) if np.linalg.norm(ev.R[4:]) / EI <= tol else np.inf
+    m = meas(ev.R[:nb])
+    phi = float(m @ m) if np.linalg.norm(ev.R[nb:]) / EI <= tol else np.inf
     B = model.force_jacobian(ev)
     exact = False
     mu = 1e-6
@@ -117,16 +122,16 @@ def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_
             A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
             exact = True
             tight_here = False
-        A_shape[0] = A[4:]
+        A_shape[0] = A[nb:]
         try:
-            lu = scipy.linalg.lu_factor(A[4:], check_finite=True)
+            lu = scipy.linalg.lu_factor(A[nb:], check_finite=True)
         except (ValueError, np.linalg.LinAlgError):
             return FitResult(q_s, F, A, False, float(np.linalg.norm(m)), it, "singular or non-finite shape Jacobian")
         u, V, G, Pu = linearise(lambda X: scipy.linalg.lu_solve(lu, X), A, B, ev.R, P)
         m0 = m + Pu
         H = G.T @ G
         g = G.T @ m0
-        shape_ok = np.linalg.norm(ev.R[4:]) / EI <= tol
+        shape_ok = np.linalg.norm(ev.R[nb:]) / EI <= tol
         dF_gn = np.linalg.lstsq(G, -m0, rcond=None)[0]
         if shape_ok and np.linalg.norm(dF_gn) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
             return FitResult(q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged")
@@ -153,7 +158,7 @@ def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_
             if ev_r is None or not np.isfinite(phi_r):
                 return FitResult(q_s, F, A, False, float(np.linalg.norm(m)), it, "tight projection onto the equilibria failed")
             q_s, ev, phi = q_r, ev_r, phi_r
-            m = meas(ev.R[:4])
+            m = meas(ev.R[:nb])
             B = model.force_jacobian(ev)
             tight_here = True
             continue
@@ -178,7 +183,7 @@ def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_
         stalled = phi - phi_n <= 1e-12 * phi  # the misfit no longer moves beyond round-off
         q_s, F, ev, phi, B = q_n, F + dF, ev_n, phi_n, B_n
         tight_here = near
-        m = meas(ev.R[:4])
+        m = meas(ev.R[:nb])
         mu = max(mu / 10.0, 1e-12)
         radius = min(2.0 * radius, MAX_FORCE_STEP)
         step = np.linalg.norm(dF) / (1.0 + np.linalg.norm(F))

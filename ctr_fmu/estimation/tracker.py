@@ -29,7 +29,7 @@ class EstimatorTracker:
         check_method(method)
         check_frame(frame)
         check_variant(variant)
-        checked_reading_std(reading_std)
+        checked_reading_std(reading_std, robot.n_tubes if isinstance(robot, Robot) else 2)
         if gravity is not None:
             check_vector("gravity", gravity, 3)
         if not (initial is None or isinstance(initial, (Estimate, Equilibrium))):

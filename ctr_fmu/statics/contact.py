@@ -47,9 +47,10 @@ def tip_compliance(eq: Equilibrium) -> np.ndarray:
         raise InvalidInputError("eq.frame", eq.frame, "'spatial' (a dead tip force)")
     model = static_model(eq.robot, "spatial", eq.variant, gravity_key(eq.gravity if eq.gravity.any() else None))
     ev = model.evaluate(eq.q, eq.tip_force)
-    A = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[4:]
-    B = model.force_jacobian(ev)[4:]
-    return -(ev.g_tip[:3, :3] @ ev.J_tip[3:, 4:]) @ np.linalg.solve(A, B)
+    nb = model.n_act
+    A = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[nb:]
+    B = model.force_jacobian(ev)[nb:]
+    return -(ev.g_tip[:3, :3] @ ev.J_tip[3:, nb:]) @ np.linalg.solve(A, B)
 
 
 def contact_stiffness_margin(eq: Equilibrium, sphere) -> float:
@@ -84,7 +85,8 @@ def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = 
     model = static_model(robot, "spatial", variant, gravity_key(gravity))  # compiles first if need be
     deadline = time.perf_counter() + max_time
     EI = stiffness_scale(robot)
-    n = model.nq - 4
+    nb = model.n_act
+    n = model.nq - nb
     if guess is not None:
         start = guess if guess.frame == "spatial" else forward(robot, q_b, np.zeros(3), frame="spatial",
                                                                guess=guess, variant=variant, gravity=gravity,
@@ -98,14 +100,14 @@ def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = 
         def fun(y):
             q = np.concatenate([q_b, y[:n]])
             ev = model.evaluate(q, y[n:])
-            return np.concatenate([ev.R[4:] / EI, y[n:] - lam * sphere.force(ev.g_tip[:3, 3])])
+            return np.concatenate([ev.R[nb:] / EI, y[n:] - lam * sphere.force(ev.g_tip[:3, 3])])
 
         def jac(y):
             q = np.concatenate([q_b, y[:n]])
             ev = model.evaluate(q, y[n:])
-            A = model.jacobian(q, y[n:], model.shape_cols)[4:]
-            B = model.force_jacobian(ev)[4:]
-            Jr = ev.g_tip[:3, :3] @ ev.J_tip[3:, 4:]
+            A = model.jacobian(q, y[n:], model.shape_cols)[nb:]
+            B = model.force_jacobian(ev)[nb:]
+            Jr = ev.g_tip[:3, :3] @ ev.J_tip[3:, nb:]
             dF = lam * sphere_force_jacobian(sphere, ev.g_tip[:3, 3])
             return np.block([[A / EI, B / EI], [-dF @ Jr, np.eye(3)]])
 

@@ -17,10 +17,10 @@ __all__ = ["Equilibrium"]
 class Equilibrium:
     """A static equilibrium of the robot (SI units).
 
-    ``tau_b = [tau_D1 N, tau_D2 N, tau_a1 N m, tau_a2 N m]``: tau_Dj pushes tube j's base toward
+    ``tau_b = [tau_D1..tau_DN N, tau_a1..tau_aN N m]``: tau_Dj pushes tube j's base toward
     the orifice, tau_aj is the torque about +x on base j. ``tip_position`` is in the spatial frame
     at the orifice (x along insertion). ``residual_norm`` is the 2-norm of the shape rows divided
-    by ``EI1 + EI2`` (an integrated curvature error, rad). ``converged`` is False whenever that
+    by ``EI1 + ... + EIN`` (an integrated curvature error, rad). ``converged`` is False whenever that
     norm did not reach the tolerance: such a result is reported, never hidden.
 
     ``load_factor`` is the fraction of the requested load (tip force and gravity) reached in
@@ -57,9 +57,9 @@ class Equilibrium:
 
     @property
     def tau_summed(self) -> np.ndarray:
-        """Friction-free base loads of seed eq. (15): ``[tau_D1 + tau_D2, tau_a1, tau_a2]``."""
-        t = self.tau_b
-        return np.array([t[0] + t[1], t[2], t[3]])
+        """Friction-free base loads of seed eq. (15): ``[tau_D1 + ... + tau_DN, tau_a1, ..., tau_aN]``."""
+        n = self.robot.n_tubes
+        return np.concatenate([[np.sum(self.tau_b[:n])], self.tau_b[n:]])
 
     @property
     def tip_force_spatial(self) -> np.ndarray:
@@ -67,8 +67,8 @@ class Equilibrium:
         return self.tip_force if self.frame == "spatial" else self.tip_rotation @ self.tip_force
 
     def backbone(self, num: int = 50) -> np.ndarray:
-        """``(num, 3)`` positions along tube 2 from its base (x = -D2) to its tip, evenly spaced in
-        its material abscissa (m)."""
+        """``(num, 3)`` positions along the innermost tube N from its base (x = -DN) to its tip,
+        evenly spaced in its material abscissa (m)."""
         a = model_arrays(self.robot)
         X2 = np.linspace(0.0, self.robot.inner.length, int(num))
         out = np.zeros((X2.size, 3))
@@ -76,9 +76,10 @@ class Equilibrium:
         return out
 
     def outer_backbone(self, num: int = 50) -> np.ndarray:
-        """``(num, 3)`` positions along tube 1 from its base to its tip (shares tube 2's backbone)."""
+        """``(num, 3)`` positions along tube 1 from its base to its tip (shares the innermost tube's backbone)."""
         a = model_arrays(self.robot)
-        dD = self.q_b[1] - self.q_b[0]
+        n = self.robot.n_tubes
+        dD = self.q_b[n - 1] - self.q_b[0]
         X2 = np.linspace(0.0, self.robot.outer.length, int(num)) + dD
         out = np.zeros((X2.size, 3))
         backbone_positions(self.q, a.ip, a.fp, self.frames, X2, out)
@@ -86,17 +87,16 @@ class Equilibrium:
 
     def to_dict(self) -> dict:
         """Plain, unit-suffixed summary (for JSON output and logs)."""
-        t = self.tau_b
+        n = self.robot.n_tubes
+        loads = {f"tau_D{j + 1}_N": float(self.tau_b[j]) for j in range(n)}
+        loads.update({f"tau_a{j + 1}_Nm": float(self.tau_b[n + j]) for j in range(n)})
         return {
-            "d_mm": (self.q_b[:2] * 1e3).tolist(),
-            "alpha_deg": np.degrees(self.q_b[2:]).tolist(),
+            "d_mm": (self.q_b[:n] * 1e3).tolist(),
+            "alpha_deg": np.degrees(self.q_b[n:]).tolist(),
             "tip_force_N": self.tip_force.tolist(),
             "frame": self.frame,
             "variant": self.variant,
-            "tau_D1_N": float(t[0]),
-            "tau_D2_N": float(t[1]),
-            "tau_a1_Nm": float(t[2]),
-            "tau_a2_Nm": float(t[3]),
+            **loads,
             "tip_position_mm": (self.tip_position * 1e3).tolist(),
             "energy_J": self.energy,
             "converged": bool(self.converged),

@@ -17,7 +17,7 @@ __all__ = ["follow"]
 def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "local", variant: str = "energy",
            gravity=None, guess=None, min_section: float = MIN_GUIDE_SECTION, min_substep: float = 1.0 / 1024,
            max_correction: float = 0.5, tol: float = TOL, max_iter: int = 30, max_time: float = 30.0) -> PathResult:
-    """Track the equilibrium quasi-statically along ``q_b_path`` ((N, 4), m and rad) under
+    """Track the equilibrium quasi-statically along ``q_b_path`` ((K, 2N), m and rad) under
     ``tip_force`` (N; one 3-vector or one per point, in ``frame``) and ``gravity`` (m/s^2).
 
     The first point is solved by :func:`~ctr_fmu.statics.forward.forward` (from ``guess`` if given), the
@@ -25,7 +25,7 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
     first snap, infeasible state or solver failure, never silently.
     """
     check_gvs_robot(robot)
-    path, forces = path_arrays(q_b_path, tip_force)
+    path, forces = path_arrays(q_b_path, tip_force, robot.n_tubes)
     model = static_model(robot, frame, variant, gravity_key(gravity))
     try:
         check_sections(robot, path[0], min_section, "q_b_path[0]")

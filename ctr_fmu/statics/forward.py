@@ -99,7 +99,8 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     force = check_vector("tip_force", tip_force, 3)
     check_solver_limits(tol, max_iter, max_time)
     model = static_model(robot, frame, variant, gravity_key(gravity))
-    n = model.nq - 4
+    nb = model.n_act
+    n = model.nq - nb
     cols = model.shape_cols
     total = {"it": 0}
     deadline = time.perf_counter() + max_time  # for the whole call: every solve gets what is left
@@ -114,7 +115,7 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         return r
 
     def exact_jacobian(lam, x, at=q_b):
-        return model.jacobian(np.concatenate([at, x]), force, cols, lam)[4:, :]
+        return model.jacobian(np.concatenate([at, x]), force, cols, lam)[nb:, :]
 
     x0, B = _guess_vector(robot, guess, n)
     result = None
@@ -149,7 +150,7 @@ def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, rotate) -> newto
     are the gradient of the elastic energy, so their Jacobian is its Hessian."""
     r = attempt(0.0, unloaded_guess(robot, q_b), None)
     start = aligned(robot, q_b)
-    at_alignment = abs(start[3] - q_b[3]) < 1e-12  # the guess is exact there
+    at_alignment = bool(np.all(np.abs(start - q_b) < 1e-12))  # the guess is exact there
     if r.converged and not at_alignment:
         r.jacobian = exact_jacobian(0.0, r.x)  # exact at the solution: also the ramp's best start
         stable = not _unstable(r.jacobian)
@@ -180,14 +181,17 @@ def _unstable(H: np.ndarray) -> bool:
 
 
 def aligned(robot: Robot, q_b: np.ndarray) -> np.ndarray:
-    """``q_b`` with ``a2`` moved to the torsion-free relative rotation nearest to ``a2 - a1``:
-    ``a2 - a1 = phi1 - phi2 + 2 pi k`` (``phi`` the precurvature planes), where the bending planes
-    coincide and :func:`unloaded_guess` is the exact unloaded state. Rotating the bases from there
-    the shortest way (at most pi) stays on the branch that is stable at the alignment."""
-    a0 = robot.outer.precurvature.plane_angle - robot.inner.precurvature.plane_angle
-    d = q_b[3] - q_b[2] - a0
+    """``q_b`` with each inner tube's rotation ``aj`` (j >= 2) moved to the torsion-free relative
+    rotation nearest to ``aj - a1``: ``aj - a1 = phi1 - phij + 2 pi k`` (``phi`` the precurvature
+    planes), where the bending planes coincide and :func:`unloaded_guess` is the exact unloaded state.
+    Rotating the bases from there the shortest way (at most pi) stays on the branch that is stable at
+    the alignment."""
+    n = robot.n_tubes
     out = np.array(q_b, dtype=float)
-    out[3] -= d - 2.0 * np.pi * np.round(d / (2.0 * np.pi))
+    for j in range(1, n):
+        a0 = robot.outer.precurvature.plane_angle - robot.tubes[j].precurvature.plane_angle
+        d = q_b[n + j] - q_b[n] - a0
+        out[n + j] -= d - 2.0 * np.pi * np.round(d / (2.0 * np.pi))
     return out
 
 

@@ -1,6 +1,6 @@
 """Inverse kinematics (seed Section IV, eq. 17): desired tip position + known tip force -> q_b, q_s.
 
-The n shape rows plus ``r_tip(q) - r_d = 0`` are n + 3 equations in n + 4 unknowns. The shape rows
+The n shape rows plus ``r_tip(q) - r_d = 0`` are n + 3 equations in n + 2N unknowns. The shape rows
 are kept satisfied (a warm-started forward solve at every iterate), and the base kinematics move
 by damped, minimum-norm Gauss-Newton steps on the tip error,
 
@@ -74,7 +74,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
                      and np.allclose(guess.tip_force, force))
         eq = guess if guess.converged and same_load else None
     elif guess is None:
-        q_b = np.array([*robot.nominal_d, 0.0, 0.0])
+        q_b = np.concatenate([robot.nominal_d, np.zeros(robot.n_tubes)])
         eq = None
     else:
         q_b = validate_q_b(robot, guess, name="guess")
@@ -90,7 +90,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
         eq = forward(robot, q_b, force, max_time=left(), **kw)
     if not eq.converged:
         return replace(eq, converged=False, message=f"forward solve failed at the start: {eq.message}")
-    scale = np.array([1.0, 1.0, ROTATION_LENGTH, ROTATION_LENGTH])
+    scale = np.concatenate([np.ones(robot.n_tubes), np.full(robot.n_tubes, ROTATION_LENGTH)])
     lam = 1e-6
     err = target - eq.tip_position
     iterations = 0
@@ -125,7 +125,11 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
     return replace(eq, converged=reached, message=msg, iterations=iterations)
 
 
-_CONSTRAINT_ROWS = np.array([[1.0, 0, 0, 0], [-1.0, 1.0, 0, 0], [-1.0, 0, 0, 0], [1.0, -1.0, 0, 0]])  # d g / d q_b
+def section_length_rows(robot: Robot) -> np.ndarray:
+    """``d(section lengths)/d q_b`` (2N x 2N; the lengths are affine in q_b, model.robot.section_lengths)."""
+    nb = 2 * robot.n_tubes
+    zero = section_lengths(robot, np.zeros(nb))
+    return np.column_stack([section_lengths(robot, np.eye(nb)[k]) - zero for k in range(nb)])
 
 
 def _constrained_step(robot, q_b, J, err, lam, scale, margin):
@@ -134,18 +138,20 @@ def _constrained_step(robot, q_b, J, err, lam, scale, margin):
     Constraints at their margin whose step would violate them are made active (``c . dq = 0``) and
     the step is recomputed in their null space, until no active bound is violated.
     """
+    rows = section_length_rows(robot)
+    nb = rows.shape[0]
     active = []
-    for _ in range(4):
+    for _ in range(nb):
         if active:
-            C = _CONSTRAINT_ROWS[active] / scale  # rows in scaled coordinates
+            C = rows[active] / scale  # rows in scaled coordinates
             N = np.linalg.svd(C)[2][len(active):].T  # null-space basis of the active rows
         else:
-            N = np.eye(4)
+            N = np.eye(nb)
         JN = J @ N
         dz = N @ (JN.T @ np.linalg.solve(JN @ JN.T + lam * np.eye(3), err))
         step = dz / scale
         g = section_lengths(robot, q_b) - margin
-        blocked = [i for i in range(4) if i not in active and g[i] <= 1e-9 and _CONSTRAINT_ROWS[i] @ step < 0]
+        blocked = [i for i in range(nb) if i not in active and g[i] <= 1e-9 and rows[i] @ step < 0]
         if not blocked:
             return step
         active += blocked
@@ -153,14 +159,15 @@ def _constrained_step(robot, q_b, J, err, lam, scale, margin):
 
 
 def tip_position_jacobian(eq: Equilibrium) -> np.ndarray:
-    """``d r_tip / d q_b`` (3 x 4) along the equilibrium manifold (implicit differentiation)."""
+    """``d r_tip / d q_b`` (3 x 2N) along the equilibrium manifold (implicit differentiation)."""
     model = static_model(eq.robot, eq.frame, eq.variant, gravity_key(eq.gravity if eq.gravity.any() else None))
     q = eq.q
-    A = model.jacobian(q, eq.tip_force)  # (n + 4) x (n + 4)
+    nb = model.n_act
+    A = model.jacobian(q, eq.tip_force)  # (n + 2N) x (n + 2N)
     try:
-        dqs = -np.linalg.solve(A[4:, 4:], A[4:, :4])
+        dqs = -np.linalg.solve(A[nb:, nb:], A[nb:, :nb])
     except np.linalg.LinAlgError:  # a mode of zero stiffness (a bifurcation): the minimum-norm tangent,
-        dqs = -np.linalg.lstsq(A[4:, 4:], A[4:, :4], rcond=None)[0]  # a search direction only
+        dqs = -np.linalg.lstsq(A[nb:, nb:], A[nb:, :nb], rcond=None)[0]  # a search direction only
     J = model.evaluate(q, eq.tip_force).J_tip  # body Jacobian of the tip
     Jr = eq.tip_rotation @ J[3:, :]  # d r_tip / d q in the spatial frame
-    return Jr[:, :4] + Jr[:, 4:] @ dqs
+    return Jr[:, :nb] + Jr[:, nb:] @ dqs

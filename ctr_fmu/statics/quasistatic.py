@@ -32,7 +32,7 @@ from ..errors import InvalidInputError, check_vector
 from ..model.robot import MIN_GUIDE_SECTION, check_sections
 from .equilibrium import Equilibrium
 from .solve import TOL, equilibrium_from, solve_shape, stiffness_scale
-from .stiffness import Stiffness, material_stiffness, stiffness
+from .stiffness import Stiffness, insertions, material_stiffness, stiffness
 
 __all__ = ["FOLD_RATIO", "PathResult", "SNAP_PUSH", "path_arrays", "track"]
 
@@ -74,13 +74,15 @@ class PathResult:
         return np.array([e.residual_norm for e in self.equilibria])
 
 
-def path_arrays(q_b_path, tip_force) -> tuple[np.ndarray, np.ndarray]:
-    """The path ((N, 4), m and rad) and one tip force (N) per point, checked."""
+def path_arrays(q_b_path, tip_force, n_tubes: int = 2) -> tuple[np.ndarray, np.ndarray]:
+    """The path ((K, 2N), m and rad) and one tip force (N) per point, checked."""
     path = np.asarray(q_b_path, dtype=float)
-    if path.ndim != 2 or path.shape[1] != 4 or path.shape[0] < 1:
-        raise InvalidInputError("q_b_path", np.shape(q_b_path), "an (N, 4) array of [D1 m, D2 m, a1 rad, a2 rad]")
+    nb = 2 * n_tubes
+    if path.ndim != 2 or path.shape[1] != nb or path.shape[0] < 1:
+        names = ", ".join([f"D{j + 1} m" for j in range(n_tubes)] + [f"a{j + 1} rad" for j in range(n_tubes)])
+        raise InvalidInputError("q_b_path", np.shape(q_b_path), f"a (K, {nb}) array of [{names}]")
     for k in range(path.shape[0]):
-        check_vector(f"q_b_path[{k}]", path[k], 4)
+        check_vector(f"q_b_path[{k}]", path[k], nb)
     forces = np.asarray(tip_force, dtype=float)
     if forces.shape == (3,):
         forces = np.tile(forces, (path.shape[0], 1))
@@ -115,7 +117,8 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     if not start.converged:
         return done("solver failure", f"no equilibrium at the first point: {start.message}", 0)
     cur, cur_jac = start, _full_jacobian(model, start)
-    cur_st = stiffness(cur, cur_jac[4:, 4:])
+    nb = model.n_act
+    cur_st = stiffness(cur, cur_jac[nb:, nb:])
     eqs.append(cur)
     stiffs.append(cur_st)
     prev_ratio = None  # (s, singular_ratio) of the state before cur
@@ -133,14 +136,14 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                     continue
                 return done("infeasible", f"stopped before leaving the feasible set: {e}", k, e)
             x_pred = cur.q_s + (t - s) * _tangent(model, cur, cur_jac, dq_b, dF)
-            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[4:, 4:], tol=tol, max_iter=max_iter, max_time=max_time)
+            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=max_time)
             trial = trial_jac = trial_st = None
             verdict = "newton failed"
             if r.converged:
                 trial = equilibrium_from(model, q_t, F_t, r, r.iterations)
                 trial_jac = _full_jacobian(model, trial)
-                trial_st = stiffness(trial, trial_jac[4:, 4:])
-                M = material_stiffness(robot, float(q_t[0]), float(q_t[1]))
+                trial_st = stiffness(trial, trial_jac[nb:, nb:])
+                M = material_stiffness(robot, insertions(q_t))
                 predicted = _m_norm(M, x_pred - cur.q_s, scale)
                 correction = _m_norm(M, trial.q_s - x_pred, scale)
                 if trial_st.determinant_sign != cur_st.determinant_sign:
@@ -198,9 +201,10 @@ def _full_jacobian(model, eq):
 def _tangent(model, eq, jac, dq_b, dF):
     """``dq_s/ds`` of the branch: ``-H^-1 (dR_s/dq_b dq_b/ds + dR_s/dF dF/ds)``."""
     ev = model.evaluate(eq.q, eq.tip_force)
-    rhs = jac[4:, :4] @ dq_b + model.force_jacobian(ev)[4:] @ dF
+    nb = model.n_act
+    rhs = jac[nb:, :nb] @ dq_b + model.force_jacobian(ev)[nb:] @ dF
     try:
-        return -np.linalg.solve(jac[4:, 4:], rhs)
+        return -np.linalg.solve(jac[nb:, nb:], rhs)
     except np.linalg.LinAlgError:
         return np.zeros_like(eq.q_s)
 

@@ -18,7 +18,7 @@ from .warmup import ensure_compiled
 __all__ = ["TOL", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model",
            "stiffness_scale"]
 
-TOL = 1e-10  # shape-row residual / (EI1 + EI2)
+TOL = 1e-10  # shape-row residual / (EI1 + ... + EIN)
 
 
 @lru_cache(maxsize=32)
@@ -38,8 +38,8 @@ def gravity_key(gravity) -> tuple | None:
 
 
 def stiffness_scale(robot: Robot) -> float:
-    """``EI1 + EI2`` (N m^2), the scale of the shape rows."""
-    return robot.outer.bending_stiffness + robot.inner.bending_stiffness
+    """``EI1 + ... + EIN`` (N m^2), the scale of the shape rows."""
+    return float(sum(tube.bending_stiffness for tube in robot.tubes))
 
 
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
@@ -47,12 +47,13 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
     """Newton solve of the n shape rows at fixed ``q_b`` and load (no ramping), from ``x0``
     (``time_limit``: see :func:`ctr_fmu.statics.newton.solve`)."""
     cols = model.shape_cols
+    nb = model.n_act
 
     def fun(x):
-        return model.residual(np.concatenate([q_b, x]), force, load_scale)[4:]
+        return model.residual(np.concatenate([q_b, x]), force, load_scale)[nb:]
 
     def jac(x):
-        return model.jacobian(np.concatenate([q_b, x]), force, cols, load_scale)[4:, :]
+        return model.jacobian(np.concatenate([q_b, x]), force, cols, load_scale)[nb:, :]
 
     return newton.solve(fun, jac, x0, scale=stiffness_scale(model.robot), tol=tol, max_iter=max_iter,
                         jacobian=jacobian, max_time=max_time, time_limit=time_limit)
@@ -73,10 +74,11 @@ def make_equilibrium(model: StaticModel, q_b, q_s, force, ev, converged, norm, i
     have been evaluated with that load scale)."""
     R = ev.R
     g = ev.g_tip
+    n = model.robot.n_tubes
     return Equilibrium(
         robot=model.robot, q_b=np.array(q_b, dtype=float), q_s=np.array(q_s, dtype=float),
         tip_force=load_factor * np.array(force, dtype=float), frame=model.frame, variant=model.variant,
-        gravity=load_factor * model.gravity, tau_b=np.array([-R[0], -R[1], R[2], R[3]]),
+        gravity=load_factor * model.gravity, tau_b=np.concatenate([-R[:n], R[n:2 * n]]),
         tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
         converged=bool(converged and np.isfinite(R).all()), residual_norm=float(norm),
         iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian,

@@ -31,7 +31,7 @@ from ..model.robot import Precurvature, Robot
 from .equilibrium import Equilibrium
 from .solve import gravity_key, static_model
 
-__all__ = ["MODE_CUTOFF", "Stiffness", "is_conservative", "material_stiffness", "stiffness", "straightened"]
+__all__ = ["MODE_CUTOFF", "Stiffness", "insertions", "is_conservative", "material_stiffness", "stiffness", "straightened"]
 
 
 @dataclass(frozen=True)
@@ -65,13 +65,20 @@ def straightened(robot: Robot) -> Robot:
 
 
 @lru_cache(maxsize=64)
-def material_stiffness(robot: Robot, D1: float, D2: float) -> np.ndarray:
+def material_stiffness(robot: Robot, insertions: tuple) -> np.ndarray:
     """``M``: the Hessian of the straightened robot's elastic energy at ``q_s = 0`` (n x n); it
-    depends on the insertions only (a straight robot's energy does not see the base rotations)."""
+    depends on the insertions ``(D1, ..., DN)`` only (a straight robot's energy does not see the
+    base rotations)."""
     model = static_model(straightened(robot), "local", "energy", None)
-    q = np.concatenate([[D1, D2, 0.0, 0.0], np.zeros(model.nq - 4)])
-    M = model.jacobian(q, np.zeros(3), model.shape_cols)[4:, :]
+    nb = model.n_act
+    q = np.concatenate([insertions, np.zeros(model.nq - len(insertions))])
+    M = model.jacobian(q, np.zeros(3), model.shape_cols)[nb:, :]
     return 0.5 * (M + M.T)
+
+
+def insertions(q_b) -> tuple:
+    """``(D1, ..., DN)`` of ``q_b = [D1..DN, a1..aN]`` as a hashable key of :func:`material_stiffness`."""
+    return tuple(float(d) for d in q_b[:len(q_b) // 2])
 
 
 def is_conservative(eq: Equilibrium) -> bool:
@@ -90,8 +97,8 @@ def stiffness(eq: Equilibrium, shape_jacobian=None) -> Stiffness:
     H = shape_jacobian
     if H is None:
         model = static_model(eq.robot, eq.frame, eq.variant, gravity_key(eq.gravity))
-        H = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[4:, :]
-    M = material_stiffness(eq.robot, float(eq.q_b[0]), float(eq.q_b[1]))
+        H = model.jacobian(eq.q, eq.tip_force, model.shape_cols)[model.n_act:, :]
+    M = material_stiffness(eq.robot, insertions(eq.q_b))
     S = 1.0 / np.sqrt(np.diag(M))
     W, U = np.linalg.eigh(S[:, None] * M * S[None, :])
     keep = W > MODE_CUTOFF * W[-1]
