@@ -99,7 +99,8 @@ def test_scenario_command_writes_logs_figures_and_the_json_summary(tmp_path, cap
     assert max(summary[f"rmse_{c}_mm"] for c in "xyz") < 1e-3 and summary["rmse_force_n"] < 1e-4
     assert max(summary[f"rmse_true_path_{c}_mm"] for c in "xyz") < 1e-3 and summary["rmse_true_force_n"] < 1e-4
     assert summary["contact_detected_at_step"] > 1
-    assert (tmp_path / "intervention.csv").read_text().count("\n") > 50
+    rows = (tmp_path / "intervention.csv").read_text().count("\n") - 1  # every pose of stages 1 and 2
+    assert rows >= summary["contact_detected_at_step"] + summary["palpation_poses"], rows
     assert (tmp_path / "intervention-control.csv").read_text().count("\n") == 1 + 6  # header, start, 5 steps
     assert (tmp_path / "perception.png").stat().st_size > 10_000
     assert (tmp_path / "tracking.png").stat().st_size > 10_000
@@ -176,7 +177,7 @@ def test_hybrid_control_around_the_rigid_link_plant(full):
     assert not np.allclose(track.result["robot.tau_D1_N"], track.result["robot.tau_D1_N"][0])  # it moves
 
 
-def test_noisy_navigation_detects_contact_by_its_significance(scenario_file, tmp_path, full):
+def test_noisy_navigation_detects_contact_by_its_significance(scenario_file, tmp_path):
     """With 1 mN of reading noise (one sample per reading, lm) the free-motion estimate of the
     barely observable F_x at coplanar tubes reaches ~0.03 N (above the 0.01 N threshold), but it
     moves the readings by less than one standard deviation: contact is declared where the
@@ -194,7 +195,11 @@ def test_noisy_navigation_detects_contact_by_its_significance(scenario_file, tmp
     assert job.navigate()
     free = [e for e in job.estimates[:-1]]
     assert max(np.linalg.norm(e.tip_force) for e in free) > cfg.contact_threshold  # the threshold alone would fire
-    assert abs(len(job.log.rows) - full[0].contact_step) <= 1
+    clean = tmp_path / "clean.toml"  # the same path (the navigation holds a2 - a1 = 0) without noise
+    clean.write_text(text.replace("reading_noise_n = 0.001 ", "reading_noise_n = 0.0 "))
+    reference = Intervention(load_scenario(clean))
+    assert reference.navigate()
+    assert abs(len(job.log.rows) - len(reference.log.rows)) <= 1
 
 
 def test_perception_holds_up_under_noise_and_friction(tmp_path):

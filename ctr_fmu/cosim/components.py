@@ -52,14 +52,15 @@ from ..statics.contact import forward_in_contact
 from ..statics.forward import forward
 from .variables import (
     PAIRING_TOL,
-    Q_B,
-    READING_STD,
-    READINGS_Q_B,
     TYPES,
     VariableTable,
     contact_robot_table,
     environment_table,
     estimator_table,
+    q_b_rows,
+    q_b_start,
+    reading_std_names,
+    readings_q_b_rows,
     robot_table,
 )
 
@@ -242,18 +243,42 @@ class Unit:
         raise NotImplementedError
 
 
-def _robot_from_parameter(unit: Unit):
-    """The robot of the unit's ``robot_file`` parameter (relative: in its resources directory)."""
-    path = Path(unit.parameter("robot_file")).expanduser()
+def _robot_at(robot_file, resources):
+    """The robot of a ``robot_file`` (relative: in the unit's resources directory, else the working directory)."""
+    path = Path(robot_file).expanduser()
     if not path.is_absolute():
-        path = (unit.resources if unit.resources is not None else Path.cwd()) / path
+        path = (Path(resources) if resources is not None else Path.cwd()) / path
     return load_robot(path)
 
 
+def _tube_count(robot_file, resources) -> tuple[int, tuple | None]:
+    """(N, start values of the q_b inputs) of the robot file a unit is built for: the variable
+    names follow N (``D1_m..DN_m``, ...); two tubes keep the seed's Table II start values. A file
+    that cannot be read gives the two-tube table: the unit then reports the loader's error when it
+    is initialised, as for any bad ``robot_file``."""
+    try:
+        robot = _robot_at(robot_file, resources)
+    except (OSError, ValueError):  # InvalidInputError is a ValueError
+        return 2, None
+    return robot.n_tubes, (None if robot.n_tubes == 2 else q_b_start(robot))
+
+
+def _robot_from_parameter(unit: Unit):
+    """The robot of the unit's ``robot_file`` parameter; it must have the unit's number of tubes
+    (the variables are structural: fixed when the unit is built)."""
+    robot = _robot_at(unit.parameter("robot_file"), unit.resources)
+    if robot.n_tubes != unit.n_tubes:
+        raise InvalidInputError("robot_file", unit.parameter("robot_file"),
+                                f"a robot of {unit.n_tubes} tubes (the unit's variables are those of {unit.n_tubes} tubes, "
+                                f"fixed when it is built; this file has {robot.n_tubes})")
+    return robot
+
+
 def _reading_std(unit: Unit, positive: bool) -> np.ndarray:
-    """The ``tau_*_std_*`` parameters (N, N, N m, N m), each > 0 (``positive``) or >= 0."""
-    std = np.array([check_finite(name, unit.parameter(name)) for name in READING_STD])
-    for name, sd in zip(READING_STD, std):
+    """The ``tau_*_std_*`` parameters (N..., N m...), each > 0 (``positive``) or >= 0."""
+    names = reading_std_names(unit.n_tubes)
+    std = np.array([check_finite(name, unit.parameter(name)) for name in names])
+    for name, sd in zip(names, std):
         if sd < 0 or (positive and sd == 0):
             raise InvalidInputError(name, sd, "> 0" if positive else ">= 0")
     return std
@@ -288,8 +313,10 @@ class EstimatorUnit(_ModelUnit):
 
     def __init__(self, robot_file="table1.toml", shape_samples: int = 50, resources=None, method: str = "lm",
                  frame: str = "local"):
-        super().__init__(estimator_table(str(robot_file), shape_samples, method, frame), resources)
-        self._pairing = frozenset(self.table.vr(name) for name, _, _ in READINGS_Q_B)
+        self.n_tubes, start = _tube_count(robot_file, resources)
+        super().__init__(estimator_table(str(robot_file), shape_samples, method, frame, n_tubes=self.n_tubes,
+                                         q_start=start), resources)
+        self._pairing = frozenset(self.table.vr(name) for name, _, _ in readings_q_b_rows(self.n_tubes))
 
     def reset(self) -> None:
         super().reset()
@@ -309,8 +336,9 @@ class EstimatorUnit(_ModelUnit):
         self.tracker = EstimatorTracker(robot, method=method, frame=frame, reading_std=_reading_std(self, positive=True))
 
     def _solve(self, x):
-        paired = self._check_pairing(x[:4], x[8:12])
-        est = self.tracker.step(x[:4], x[4:8])
+        nb = 2 * self.n_tubes
+        paired = self._check_pairing(x[:nb], x[2 * nb:3 * nb])
+        est = self.tracker.step(x[:nb], x[nb:2 * nb])
         if not est.converged:
             raise StepFailure(f"estimation did not converge: {est.message} (reading misfit {est.residual_norm:.3g})",
                               est.residual_norm)
@@ -326,8 +354,9 @@ class EstimatorUnit(_ModelUnit):
         if not gap.max() > PAIRING_TOL:
             return True
         j = int(np.argmax(gap))
-        self.log(WARNING, f"{self.where}: the readings belong to another q_b: {READINGS_Q_B[j][0]} = "
-                          f"{readings_q_b[j]!r} but {Q_B[j][0]} = {q_b[j]!r} (difference {gap[j]:.3g} > {PAIRING_TOL:g}); "
+        paired_name, name = readings_q_b_rows(self.n_tubes)[j][0], q_b_rows(self.n_tubes)[j][0]
+        self.log(WARNING, f"{self.where}: the readings belong to another q_b: {paired_name} = "
+                          f"{readings_q_b[j]!r} but {name} = {q_b[j]!r} (difference {gap[j]:.3g} > {PAIRING_TOL:g}); "
                           f"the estimate pairs them (readings_paired False)")
         return False
 
@@ -336,19 +365,21 @@ class RobotUnit(_ModelUnit):
     """The robot (plant) unit: base loads, tip and shape from ``q_b`` and the tip force."""
 
     def __init__(self, robot_file="table1.toml", shape_samples: int = 50, resources=None, frame: str = "local"):
-        super().__init__(robot_table(str(robot_file), shape_samples, frame), resources)
+        self.n_tubes, start = _tube_count(robot_file, resources)
+        super().__init__(robot_table(str(robot_file), shape_samples, frame, self.n_tubes, start), resources)
 
     def _configure(self):
         self.robot, self.frame = self._load()
         self.last = None
 
     def _solve(self, x):
-        eq = forward(self.robot, x[:4], x[4:7], frame=self.frame, guess=self.last)
+        nb = 2 * self.n_tubes
+        eq = forward(self.robot, x[:nb], x[nb:nb + 3], frame=self.frame, guess=self.last)
         if not eq.converged:
             raise StepFailure(f"forward solve did not converge: {eq.message} (residual {eq.residual_norm:.3g})",
                               eq.residual_norm)
         self.last = eq
-        return eq.tau_b.tolist() + list(x[:4]) + eq.tip_position.tolist() + self._shape(eq) + [True, eq.residual_norm]
+        return eq.tau_b.tolist() + list(x[:nb]) + eq.tip_position.tolist() + self._shape(eq) + [True, eq.residual_norm]
 
 
 class EnvironmentUnit(Unit):
@@ -369,10 +400,11 @@ class ContactRobotUnit(Unit):
     """The robot pressing on a soft sphere, the contact resolved inside the step; the readings are
     the true base loads plus Gaussian noise of the ``*_std_*`` parameters (seeded)."""
 
-    def __init__(self, robot_file, sphere: SoftSphere, reading_std=(0.0,) * 4, noise_seed: int = 0,
+    def __init__(self, robot_file, sphere: SoftSphere, reading_std=None, noise_seed: int = 0,
                  start_force=(0.0,) * 3, resources=None):
+        self.n_tubes, start = _tube_count(robot_file, resources)
         super().__init__(contact_robot_table(str(robot_file), sphere.centre, sphere.radius, sphere.coefficients,
-                                             reading_std, noise_seed, start_force), resources)
+                                             reading_std, noise_seed, start_force, self.n_tubes, start), resources)
         self._degree = len(sphere.coefficients)
 
     def _configure(self):
@@ -386,18 +418,19 @@ class ContactRobotUnit(Unit):
 
     def readings(self, tau_b) -> list[float]:
         """The base-load sensors: the true loads plus the noise."""
-        return (np.asarray(tau_b) + self.rng.normal(size=4) * self.reading_std).tolist()
+        return (np.asarray(tau_b) + self.rng.normal(size=2 * self.n_tubes) * self.reading_std).tolist()
 
     def _solve(self, x):
+        nb = 2 * self.n_tubes
         guess = self.last
         if guess is None and self.start_force.any():  # the branch near the given contact force
-            guess = forward(self.robot, x[:4], self.start_force, frame="spatial")
-        eq = forward_in_contact(self.robot, x[:4], self.sphere, guess=guess)
+            guess = forward(self.robot, x[:nb], self.start_force, frame="spatial")
+        eq = forward_in_contact(self.robot, x[:nb], self.sphere, guess=guess)
         if not eq.converged:
             raise StepFailure(f"contact solve did not converge: {eq.message} (residual {eq.residual_norm:.3g})",
                               eq.residual_norm)
         self.last = eq
-        return (self.readings(eq.tau_b) + list(x[:4]) + eq.tip_position.tolist() + eq.tip_force.tolist()
+        return (self.readings(eq.tau_b) + list(x[:nb]) + eq.tip_position.tolist() + eq.tip_force.tolist()
                 + [True, eq.residual_norm])
 
 

@@ -14,35 +14,62 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ..estimation.readings import DEFAULT_READING_STD
+from ..estimation.readings import reading_std as reading_std_default
 
 __all__ = ["CAUSALITIES", "Q_B", "Q_B_START", "READING_STD", "TAU_B", "TIP_FORCE", "TIP_POSITION", "TYPES",
-           "Variable", "VariableTable", "contact_robot_table", "environment_table", "estimator_table",
-           "robot_table", "shape_names", "signal_variables"]
+           "Variable", "VariableTable", "contact_robot_table", "environment_table", "estimator_table", "q_b_rows",
+           "q_b_start", "reading_std_names", "readings_q_b_rows", "robot_table", "shape_names", "signal_variables",
+           "tau_b_rows"]
 
 TYPES = ("Real", "Integer", "Boolean", "String")
 CAUSALITIES = ("parameter", "input", "output")
 
 
-Q_B = (
-    ("D1_m", "m", "distance from the outer tube's base to the orifice"),
-    ("D2_m", "m", "distance from the inner tube's base to the orifice"),
-    ("a1_rad", "rad", "rotation of the outer tube's base about +x"),
-    ("a2_rad", "rad", "rotation of the inner tube's base about +x"),
-)
+def _tube(j: int, n_tubes: int) -> str:
+    """How a description names tube j (1-based): "outer"/"inner" for two tubes, else by number."""
+    if n_tubes == 2:
+        return "the outer tube" if j == 1 else "the inner tube"
+    return f"tube {j} (1 = outermost)"
+
+
+def q_b_rows(n_tubes: int = 2) -> tuple:
+    """(name, unit, description) of the 2N base kinematics ``D1_m..DN_m, a1_rad..aN_rad``."""
+    return (tuple((f"D{j}_m", "m", f"distance from {_tube(j, n_tubes)}'s base to the orifice") for j in range(1, n_tubes + 1))
+            + tuple((f"a{j}_rad", "rad", f"rotation of {_tube(j, n_tubes)}'s base about +x") for j in range(1, n_tubes + 1)))
+
+
+def readings_q_b_rows(n_tubes: int = 2) -> tuple:
+    """The base kinematics a robot unit's readings belong to (its q_b inputs at its last good solve):
+    outputs of the robot units, inputs of the estimator, which checks them against its own q_b inputs."""
+    return tuple((f"readings_{name}", unit, f"{text}, at which the base loads were read")
+                 for name, unit, text in q_b_rows(n_tubes))
+
+
+def tau_b_rows(n_tubes: int = 2) -> tuple:
+    """(name, unit, description) of the 2N base loads ``tau_D1_N..tau_DN_N, tau_a1_Nm..tau_aN_Nm``."""
+    return (tuple((f"tau_D{j}_N", "N", f"axial force on {_tube(j, n_tubes)}'s base, positive toward the orifice")
+                  for j in range(1, n_tubes + 1))
+            + tuple((f"tau_a{j}_Nm", "N.m", f"torque about +x on {_tube(j, n_tubes)}'s base") for j in range(1, n_tubes + 1)))
+
+
+def reading_std_names(n_tubes: int = 2) -> tuple[str, ...]:
+    """``tau_D1_std_N..tau_DN_std_N, tau_a1_std_Nm..tau_aN_std_Nm``."""
+    return tuple(name.replace("_N", "_std_N") if "_D" in name else name.replace("_Nm", "_std_Nm")
+                 for name, _, _ in tau_b_rows(n_tubes))
+
+
+def q_b_start(robot) -> tuple:
+    """Start values of the q_b inputs: the robot's nominal insertion, no rotation (the seed's Table II
+    ``(0.04, 0.08, 0, 0)`` for Table I)."""
+    return tuple(float(d) for d in robot.nominal_d) + (0.0,) * robot.n_tubes
+
+
+Q_B = q_b_rows(2)
 Q_B_START = (0.04, 0.08, 0.0, 0.0)  # the seed's Table II base kinematics
-# the base kinematics a robot unit's readings belong to (its q_b inputs at its last good solve): an
-# output of the robot units, an input of the estimator, which checks it against its own q_b inputs
-READINGS_Q_B = tuple((f"readings_{name}", unit, f"{text}, at which the base loads were read")
-                     for name, unit, text in Q_B)
+READINGS_Q_B = readings_q_b_rows(2)
 PAIRING_TOL = 1e-9  # m and rad: the largest difference the estimator accepts between q_b and readings_q_b
-TAU_B = (
-    ("tau_D1_N", "N", "axial force on the outer tube's base, positive toward the orifice"),
-    ("tau_D2_N", "N", "axial force on the inner tube's base, positive toward the orifice"),
-    ("tau_a1_Nm", "N.m", "torque about +x on the outer tube's base"),
-    ("tau_a2_Nm", "N.m", "torque about +x on the inner tube's base"),
-)
-READING_STD = ("tau_D1_std_N", "tau_D2_std_N", "tau_a1_std_Nm", "tau_a2_std_Nm")
+TAU_B = tau_b_rows(2)
+READING_STD = reading_std_names(2)
 TIP_FORCE = tuple((f"tip_force_{c}_N", "N", f"tip force, {c} component in the unit's frame") for c in "xyz")
 TIP_POSITION = tuple((f"tip_{c}_m", "m", f"tip position, {c} (spatial frame at the orifice)") for c in "xyz")
 
@@ -137,7 +164,7 @@ def _parameters(robot_file: str, frame: str, shape_samples: int, method: str | N
                        "robot description (TOML); a relative path is looked up in the unit's resources directory"),)
     if method is not None:
         params += (Variable("method", "String", "parameter", method, "",
-                            "lm (all four readings, least squares) or summed (friction-free, seed eq. 15)"),)
+                            "lm (all 2N readings, least squares) or summed (friction-free, seed eq. 15)"),)
     return params + (
         Variable("frame", "String", "parameter", frame, "", "frame of the tip force: local (tip frame) or spatial"),
         Variable("shape_samples", "Integer", "parameter", shape_samples, "",
@@ -150,20 +177,34 @@ def _shape_outputs(shape_samples: int) -> tuple[Variable, ...]:
                  for name in shape_names(shape_samples))
 
 
-def _reading_std_parameters(reading_std, what: str) -> tuple[Variable, ...]:
+def _reading_std_parameters(reading_std, what: str, n_tubes: int) -> tuple[Variable, ...]:
+    if len(reading_std) != 2 * n_tubes:
+        raise ValueError(f"reading_std has {len(reading_std)} values: must have 2N = {2 * n_tubes}")
     return tuple(Variable(std_name, "Real", "parameter", float(sd), unit, f"standard deviation of the {name} reading noise{what}")
-                 for std_name, (name, unit, _), sd in zip(READING_STD, TAU_B, reading_std))
+                 for std_name, (name, unit, _), sd in zip(reading_std_names(n_tubes), tau_b_rows(n_tubes), reading_std))
+
+
+def _starts(q_start, n_tubes: int) -> tuple:
+    if q_start is None:
+        return Q_B_START if n_tubes == 2 else (0.0,) * (2 * n_tubes)
+    if len(q_start) != 2 * n_tubes:
+        raise ValueError(f"q_start has {len(q_start)} values: must have 2N = {2 * n_tubes}")
+    return tuple(float(x) for x in q_start)
 
 
 def estimator_table(robot_file: str = "table1.toml", shape_samples: int = 50, method: str = "lm",
-                    frame: str = "local", reading_std=tuple(DEFAULT_READING_STD)) -> VariableTable:
-    """Estimator unit: ``q_b`` and the four base-load readings in; tip force, tip and shape out.
-    ``reading_std``: the readings' noise, which weights them (lm) and bounds a consistent misfit."""
+                    frame: str = "local", reading_std=None, n_tubes: int = 2, q_start=None) -> VariableTable:
+    """Estimator unit: ``q_b`` and the 2N base-load readings in; tip force, tip and shape out.
+    ``reading_std``: the readings' noise (default 0.01 N, 1e-4 N m), which weights them (lm) and
+    bounds a consistent misfit; ``q_start``: the q_b inputs' start values (default :data:`Q_B_START`
+    for two tubes)."""
     n = _check_samples(shape_samples)
-    params = _parameters(robot_file, frame, n, method) + _reading_std_parameters(reading_std, " (weights the fit)")
-    return VariableTable("estimator", params + signal_variables(Q_B, "input", Q_B_START)
-                         + signal_variables(TAU_B, "input", (0.0,) * 4)
-                         + signal_variables(READINGS_Q_B, "input", Q_B_START)
+    std = tuple(reading_std_default(0.01, n_tubes=n_tubes)) if reading_std is None else reading_std
+    params = _parameters(robot_file, frame, n, method) + _reading_std_parameters(std, " (weights the fit)", n_tubes)
+    start = _starts(q_start, n_tubes)
+    return VariableTable("estimator", params + signal_variables(q_b_rows(n_tubes), "input", start)
+                         + signal_variables(tau_b_rows(n_tubes), "input", (0.0,) * (2 * n_tubes))
+                         + signal_variables(readings_q_b_rows(n_tubes), "input", start)
                          + signal_variables(TIP_FORCE, "output") + signal_variables(TIP_POSITION, "output") + _shape_outputs(n)
                          + (Variable("readings_paired", "Boolean", "output", None, "",
                                      f"False if the readings_* inputs were set and differ from the q_b inputs by more "
@@ -173,16 +214,19 @@ def estimator_table(robot_file: str = "table1.toml", shape_samples: int = 50, me
                                      "weighted misfit of the readings, |(tau_model - tau_b) / reading_std|")))
 
 
-def robot_table(robot_file: str = "table1.toml", shape_samples: int = 50, frame: str = "local") -> VariableTable:
-    """Robot (plant) unit: ``q_b`` and the tip force in; the four base loads, the ``q_b`` they
+def robot_table(robot_file: str = "table1.toml", shape_samples: int = 50, frame: str = "local", n_tubes: int = 2,
+                q_start=None) -> VariableTable:
+    """Robot (plant) unit: ``q_b`` and the tip force in; the 2N base loads, the ``q_b`` they
     belong to (``readings_*``), tip and shape out."""
     n = _check_samples(shape_samples)
-    return VariableTable("robot", _parameters(robot_file, frame, n) + signal_variables(Q_B, "input", Q_B_START)
-                         + signal_variables(TIP_FORCE, "input", (0.0,) * 3) + signal_variables(TAU_B, "output")
-                         + signal_variables(READINGS_Q_B, "output") + signal_variables(TIP_POSITION, "output") + _shape_outputs(n)
+    return VariableTable("robot", _parameters(robot_file, frame, n)
+                         + signal_variables(q_b_rows(n_tubes), "input", _starts(q_start, n_tubes))
+                         + signal_variables(TIP_FORCE, "input", (0.0,) * 3) + signal_variables(tau_b_rows(n_tubes), "output")
+                         + signal_variables(readings_q_b_rows(n_tubes), "output") + signal_variables(TIP_POSITION, "output")
+                         + _shape_outputs(n)
                          + (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
                             Variable("residual_norm", "Real", "output", None, "",
-                                     "2-norm of the forward solve's shape rows / (EI1 + EI2): a convergence measure "
+                                     "2-norm of the forward solve's shape rows / (EI1 + ... + EIN): a convergence measure "
                                      "with no single unit (rad for the constant strain modes, m^k for the s^k modes)")))
 
 
@@ -208,8 +252,8 @@ def environment_table(centre, radius: float, coefficients) -> VariableTable:
                          + signal_variables(TIP_POSITION, "input", (0.0,) * 3) + outputs)
 
 
-def contact_robot_table(robot_file: str, centre, radius: float, coefficients, reading_std=(0.0,) * 4,
-                        noise_seed: int = 0, start_force=(0.0,) * 3) -> VariableTable:
+def contact_robot_table(robot_file: str, centre, radius: float, coefficients, reading_std=None,
+                        noise_seed: int = 0, start_force=(0.0,) * 3, n_tubes: int = 2, q_start=None) -> VariableTable:
     """Robot pressing on a soft sphere (the forward problem with the sphere's reaction as the tip
     force): ``q_b`` in; the base-load readings (true loads plus Gaussian noise), tip and true
     contact force out. ``start_contact_force``: where the first contact solve starts (contact
@@ -217,13 +261,14 @@ def contact_robot_table(robot_file: str, centre, radius: float, coefficients, re
     params = (Variable("robot_file", "String", "parameter", str(robot_file), "",
                        "robot description (TOML); a relative path is looked up in the unit's resources directory"),)
     params += _sphere_parameters(centre, radius, coefficients)
-    params += _reading_std_parameters(reading_std, " (added to the true load)")
+    params += _reading_std_parameters((0.0,) * (2 * n_tubes) if reading_std is None else reading_std,
+                                      " (added to the true load)", n_tubes)
     params += (Variable("noise_seed", "Integer", "parameter", int(noise_seed), "", "seed of the reading noise"),)
     params += tuple(Variable(f"start_contact_force_{c}_N", "Real", "parameter", float(f), "N",
                              f"contact force the first solve starts from, spatial {c}") for c, f in zip("xyz", start_force))
-    outputs = (signal_variables(TAU_B, "output") + signal_variables(READINGS_Q_B, "output")
+    outputs = (signal_variables(tau_b_rows(n_tubes), "output") + signal_variables(readings_q_b_rows(n_tubes), "output")
                + signal_variables(TIP_POSITION, "output")) + tuple(
         Variable(f"contact_force_{c}_N", "Real", "output", None, "N", f"true contact force, spatial {c}") for c in "xyz")
     outputs += (Variable("converged", "Boolean", "output", None, "", "the outputs solve the current inputs"),
                 Variable("residual_norm", "Real", "output", None, "", "residual of the contact solve"))
-    return VariableTable("robot", params + signal_variables(Q_B, "input", Q_B_START) + outputs)
+    return VariableTable("robot", params + signal_variables(q_b_rows(n_tubes), "input", _starts(q_start, n_tubes)) + outputs)

@@ -250,8 +250,9 @@ class FrictionContactRobotUnit(ContactRobotUnit):
         self.friction = copy.copy(self.friction_start)
 
     def _solve(self, x):
+        nb = 2 * self.n_tubes
         out = super()._solve(x)
-        return (np.asarray(out[:4]) + self.friction.loads(x[:4])).tolist() + out[4:]
+        return (np.asarray(out[:nb]) + self.friction.loads(x[:nb])).tolist() + out[nb:]
 
 
 class RigidLinkContactRobotUnit(FrictionContactRobotUnit):
@@ -266,7 +267,8 @@ class RigidLinkContactRobotUnit(FrictionContactRobotUnit):
         self.plant = RigidLinkContactPlant(self.robot, self.sphere, self.links, force=self.start_force)
 
     def _solve(self, x):
-        res, F, _ = self.plant.solve(np.array(x[:4]))
-        readings = np.asarray(self.readings(res.tau_b)) + self.friction.loads(x[:4])
-        return (readings.tolist() + list(x[:4]) + res.tip_position.tolist() + F.tolist()
+        nb = 2 * self.n_tubes
+        res, F, _ = self.plant.solve(np.array(x[:nb]))
+        readings = np.asarray(self.readings(res.tau_b)) + self.friction.loads(x[:nb])
+        return (readings.tolist() + list(x[:nb]) + res.tip_position.tolist() + F.tolist()
                 + [True, res.residual_norm])  # the readings, the q_b they belong to, tip, contact force

@@ -122,7 +122,8 @@ class Intervention:
 
     def ik(self, target):
         eq = forward(self.cfg.robot, self.q_b, np.zeros(3), frame="spatial")
-        sol = inverse_kinematics(self.cfg.robot, target, np.zeros(3), guess=eq, frame="spatial")
+        sol = inverse_kinematics(self.cfg.robot, target, np.zeros(3), guess=eq, frame="spatial",
+                                 hold_relative_rotations=True)
         return sol.q_b, sol
 
     def navigate(self) -> bool:

@@ -121,8 +121,9 @@ def discretisation_error(eq: Equilibrium, refine: str = "order", **solver) -> Di
     gravity = eq.gravity if np.any(eq.gravity) else None
     ref = forward(fine, eq.q_b, eq.tip_force, frame=eq.frame, variant=eq.variant, gravity=gravity, guess=guess, **solver)
     dt = np.abs(ref.tau_b - eq.tau_b)
+    n = eq.robot.n_tubes
     return DiscretisationError(tip_position_m=float(np.linalg.norm(ref.tip_position - eq.tip_position)),
-                               tau_D_N=dt[:eq.robot.n_tubes], tau_a_Nm=dt[eq.robot.n_tubes:], refined=ref, converged=bool(ref.converged),
+                               tau_D_N=dt[:n], tau_a_Nm=dt[n:], refined=ref, converged=bool(ref.converged),
                                refinement=refine, smooth_precurvature=smooth_precurvature(eq.robot))
 
 

@@ -28,7 +28,7 @@ from .solve import gravity_key, static_model
 from .warmup import ensure_compiled
 
 __all__ = ["POSITION_TOL", "ROTATION_LENGTH", "SECTION_MARGIN", "feasible_box", "inverse_kinematics",
-           "tip_position_jacobian"]
+           "relative_rotation_rows", "section_length_rows", "tip_position_jacobian"]
 
 SECTION_MARGIN = 2e-3  # m: minimum length of S3 and S4, and of the guide parts S1 and S2
 ROTATION_LENGTH = 0.05  # m: a base rotation of 1 rad weighs as a 50 mm insertion in the norm
@@ -48,7 +48,8 @@ def feasible_box(robot: Robot, q_b: np.ndarray, step: np.ndarray, margin: float)
 
 def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0), *, guess=None,
                        frame: str = "local", variant: str = "energy", gravity=None, tol: float = POSITION_TOL,
-                       max_iter: int = 60, margin: float = SECTION_MARGIN, max_time: float = 60.0) -> Equilibrium:
+                       max_iter: int = 60, margin: float = SECTION_MARGIN, max_time: float = 60.0,
+                       hold_relative_rotations: bool = False) -> Equilibrium:
     """Base kinematics and shape that put the tip at ``target_position`` (m, spatial frame).
 
     ``guess``: the current :class:`Equilibrium` (the motion is the smallest from it) or base
@@ -56,6 +57,9 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
     ``tol`` of the target; otherwise the result is the closest reachable point found and its
     ``message`` says how far the target is. Iterations are bounded by ``max_iter`` and wall time by
     ``max_time`` (s, checked between iterations and handed to every forward solve).
+    ``hold_relative_rotations``: keep every ``aj - a1`` at the guess's value (the tubes turn together;
+    N + 1 inputs remain): a navigation that keeps the tubes' relative rotation, and with it the
+    readings' sensitivity to the tip force, where it was.
     """
     check_gvs_robot(robot)
     ensure_compiled()  # before the clock (docs/discretisation.md section 6)
@@ -105,7 +109,7 @@ def inverse_kinematics(robot: Robot, target_position, tip_force=(0.0, 0.0, 0.0),
         J = tip_position_jacobian(eq) * (1.0 / scale)  # columns in scaled base coordinates
         accepted = False
         for _ in range(10):
-            step = _constrained_step(robot, eq.q_b, J, err, lam, scale, margin)
+            step = _constrained_step(robot, eq.q_b, J, err, lam, scale, margin, hold_relative_rotations)
             t = feasible_box(robot, eq.q_b, step, margin)
             trial = forward(robot, eq.q_b + t * step, force, guess=eq, max_time=left(), **kw)
             if trial.converged and np.linalg.norm(target - trial.tip_position) < np.linalg.norm(err):
@@ -132,16 +136,27 @@ def section_length_rows(robot: Robot) -> np.ndarray:
     return np.column_stack([section_lengths(robot, np.eye(nb)[k]) - zero for k in range(nb)])
 
 
-def _constrained_step(robot, q_b, J, err, lam, scale, margin):
+def relative_rotation_rows(n_tubes: int) -> np.ndarray:
+    """``d(aj - a1)/d q_b`` for j = 2..N ((N - 1) x 2N)."""
+    rows = np.zeros((n_tubes - 1, 2 * n_tubes))
+    rows[:, n_tubes] = -1.0
+    rows[np.arange(n_tubes - 1), n_tubes + 1 + np.arange(n_tubes - 1)] = 1.0
+    return rows
+
+
+def _constrained_step(robot, q_b, J, err, lam, scale, margin, hold_relative_rotations=False):
     """Damped minimum-norm step that slides along the feasibility bounds it would cross.
 
     Constraints at their margin whose step would violate them are made active (``c . dq = 0``) and
-    the step is recomputed in their null space, until no active bound is violated.
+    the step is recomputed in their null space, until no active bound is violated; held relative
+    rotations are active from the start.
     """
-    rows = section_length_rows(robot)
-    nb = rows.shape[0]
-    active = []
-    for _ in range(nb):
+    bounds = section_length_rows(robot)
+    nb = bounds.shape[0]
+    held = relative_rotation_rows(robot.n_tubes) if hold_relative_rotations else np.zeros((0, nb))
+    rows = np.vstack([bounds, held])
+    active = list(range(nb, rows.shape[0]))
+    for _ in range(nb + 1):
         if active:
             C = rows[active] / scale  # rows in scaled coordinates
             N = np.linalg.svd(C)[2][len(active):].T  # null-space basis of the active rows
