@@ -24,3 +24,15 @@ def test_friction_opposes_the_relative_sliding_and_sticks_when_it_stops():
 def test_a_negative_friction_level_is_rejected():
     with pytest.raises(InvalidInputError, match="friction"):
         AxialFriction(-0.01)
+
+
+def test_three_tubes_feel_the_friction_of_each_sliding_pair_and_the_sum_is_free_of_it():
+    f = AxialFriction(0.1)
+    q = np.array([0.02, 0.04, 0.08, 0.0, 0.0, 0.0])
+    assert np.array_equal(f.loads(q), np.zeros(6))
+    # tube 3 retracts relative to tube 2 (xi_2 grows), tubes 1 and 2 stick: only the pair (2, 3) loads
+    assert np.allclose(f.loads(q + [0.0, 0.0, 1e-3, 0, 0, 0]), [0.0, 0.1, -0.1, 0, 0, 0])
+    # tube 2 advances alone: xi_1 grows, xi_2 shrinks: pair (1, 2) +, pair (2, 3) reverses
+    loads = f.loads(q + [0.0, 2e-3, 1e-3, 0, 0, 0])
+    assert np.allclose(loads, [0.1, -0.1 - 0.1, 0.1, 0, 0, 0])
+    assert abs(loads[:3].sum()) < 1e-15  # internal to the robot: the summed insertion reading is free of it

@@ -38,7 +38,7 @@ class ScenarioConfig:
     steps_per_segment: int
     contact_threshold: float  # N
     contact_significance: float  # how many reading stds the force must move the readings by (noisy readings)
-    reading_std: np.ndarray  # (4,) N, N, N m, N m: noise of one sample of the base-load sensors
+    reading_std: np.ndarray  # (2N,) N..., N m...: noise of one sample of the base-load sensors
     lever_arm: float  # m: torque noise = force noise x lever arm
     samples_per_reading: int  # sensor samples averaged into the reading of one pose (or control step)
     noise_seed: int
@@ -78,8 +78,12 @@ def load_scenario(path) -> ScenarioConfig:
     sphere = SoftSphere(centre=tuple(np.asarray(sp.get("centre_mm", [np.nan] * 3), float) * 1e-3),
                         radius=check_finite("sphere.radius_mm", sp.get("radius_mm")) * 1e-3,
                         coefficients=tuple(sp.get("force_coefficients_n_per_m_i", ())))
-    d = np.asarray(nav.get("start_d_mm", [np.nan, np.nan]), float) * 1e-3
-    a = np.radians(np.asarray(nav.get("start_alpha_deg", [0.0, 0.0]), float))
+    n = robot.n_tubes
+    d = np.asarray(nav.get("start_d_mm", [np.nan] * n), float) * 1e-3
+    a = np.radians(np.asarray(nav.get("start_alpha_deg", [0.0] * n), float))
+    for key, value in (("start_d_mm", d), ("start_alpha_deg", a)):
+        if value.shape != (n,):
+            raise InvalidInputError(f"navigation.{key}", nav.get(key), f"{n} values, one per tube of {robot_file.name}")
     lever_arm = check_finite("navigation.lever_arm_mm", nav.get("lever_arm_mm", 10.0)) * 1e-3
     method = fields.choice(nav, "method", "navigation", ESTIMATORS, "auto")
     return ScenarioConfig(
@@ -89,7 +93,7 @@ def load_scenario(path) -> ScenarioConfig:
         steps_per_segment=fields.integer(nav, "steps_per_segment", "navigation", 1),
         contact_threshold=check_finite("navigation.contact_threshold_n", nav.get("contact_threshold_n")),
         contact_significance=fields.non_negative(nav, "contact_significance", "navigation", 3.0),
-        reading_std=reading_std(fields.non_negative(nav, "reading_noise_n", "navigation", 0.0), lever_arm),
+        reading_std=reading_std(fields.non_negative(nav, "reading_noise_n", "navigation", 0.0), lever_arm, n),
         lever_arm=lever_arm,
         samples_per_reading=fields.integer(nav, "samples_per_reading", "navigation", 1, 1),
         noise_seed=fields.integer(nav, "noise_seed", "navigation", 0) if "noise_seed" in nav else 0,

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..estimation.readings import reading_names
 from ..model.environment import SoftSphere
 from .control import Tracking
 from .perception import Perception
@@ -27,15 +28,16 @@ class Log:
                               est_force=est.tip_force.copy(), converged=bool(est.converged)))
 
     def write_csv(self, path):
-        head = ["stage", "d1_mm", "d2_mm", "a1_deg", "a2_deg", "reading_tau_D1_N", "reading_tau_D2_N",
-                "reading_tau_a1_Nm", "reading_tau_a2_Nm"] + [f"{w}_{c}_{u}" for w, u in
+        n = self.rows[0]["q_b"].size // 2 if self.rows else 2
+        head = (["stage"] + [f"d{j}_mm" for j in range(1, n + 1)] + [f"a{j}_deg" for j in range(1, n + 1)]
+                + [f"reading_{name}" for name in reading_names(n)]) + [f"{w}_{c}_{u}" for w, u in
                                                                     (("true_tip", "mm"), ("true_force", "N"),
                                                                      ("est_tip", "mm"), ("est_force", "N"))
                                                                     for c in "xyz"] + ["estimate_converged"]
         with open(path, "w") as fh:
             fh.write(",".join(head) + "\n")
             for r in self.rows:
-                vals = [r["stage"], *(r["q_b"][:2] * 1e3), *np.degrees(r["q_b"][2:]), *r["reading"], *(r["true_tip"] * 1e3),
+                vals = [r["stage"], *(r["q_b"][:n] * 1e3), *np.degrees(r["q_b"][n:]), *r["reading"], *(r["true_tip"] * 1e3),
                         *r["true_force"], *(r["est_tip"] * 1e3), *r["est_force"], int(r["converged"])]
                 fh.write(",".join(v if isinstance(v, str) else f"{v:.9g}" for v in vals) + "\n")
 
@@ -58,11 +60,12 @@ def field_error_relative(per: Perception, sphere: SoftSphere, samples: int = 201
 def summary(job, per: Perception | None, track: Tracking | None, wall_time: float) -> dict:
     """The run in unit-suffixed keys (``ctr-fmu scenario --json``); None where a stage did not run."""
     cfg, sp = job.cfg, job.cfg.sphere
-    out = {"scenario": cfg.name, "plant": job.plant_kind,
+    n = cfg.robot.n_tubes
+    out = {"scenario": cfg.name, "plant": job.plant_kind, "tubes": n,
            "rigid_link_links": cfg.rigid_link_links if job.plant_kind == "rigid-link" else None,
-           "reading_noise_n": float(cfg.reading_std[0]), "reading_noise_nm": float(cfg.reading_std[2]),
+           "reading_noise_n": float(cfg.reading_std[0]), "reading_noise_nm": float(cfg.reading_std[n]),
            "samples_per_reading": cfg.samples_per_reading, "reading_noise_mean_n": float(cfg.reading_std_mean[0]),
-           "reading_noise_mean_nm": float(cfg.reading_std_mean[2]), "friction_n": cfg.friction,
+           "reading_noise_mean_nm": float(cfg.reading_std_mean[n]), "friction_n": cfg.friction,
            "noise_seeds": {"stages_1_2": cfg.noise_seed, "stage_3": cfg.noise_seed + 1},
            "estimator": job.method, "estimator_reason": job.method_reason,
            "contact_detected_at_step": getattr(job, "contact_step", None),

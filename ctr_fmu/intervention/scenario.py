@@ -110,7 +110,8 @@ class Intervention:
     def reading(self, q_b):
         """The base loads the actuators measure at ``q_b`` (the pose the plant was just solved at):
         the plant's, its friction, and the mean of ``samples_per_reading`` noise samples."""
-        noise = self.rng.normal(size=(self.cfg.samples_per_reading, 4)).mean(axis=0) * self.cfg.reading_std
+        std = self.cfg.reading_std
+        noise = self.rng.normal(size=(self.cfg.samples_per_reading, std.size)).mean(axis=0) * std
         return self.plant.tau_b + self.friction.loads(q_b) + noise
 
     def _plant(self, q_b, guess):
@@ -256,9 +257,10 @@ def _run(cfg: ScenarioConfig, out, progress, control: bool, fmu: bool):
     per = job.palpate()
     sp = cfg.sphere
     cond = [e.condition_number for e in job.palpation_estimates]
-    rel = np.degrees([e.equilibrium.q_b[3] - e.equilibrium.q_b[2] for e in job.palpation_estimates])
-    progress(f"      {len(job.palpation_estimates)} poses, relative tube rotation a2 - a1 {rel.min():.1f} to "
-             f"{rel.max():.1f} deg; "
+    n = cfg.robot.n_tubes
+    rel = np.degrees([e.equilibrium.q_b[n + 1:] - e.equilibrium.q_b[n] for e in job.palpation_estimates])
+    spans = ", ".join(f"a{j + 2} - a1 {rel[:, j].min():.1f} to {rel[:, j].max():.1f} deg" for j in range(n - 1))
+    progress(f"      {len(job.palpation_estimates)} poses, relative tube rotation {spans}; "
              f"condition number of the readings' sensitivity to the tip force {min(cond):.3g} to {max(cond):.3g}")
     for p_, label in (((per.start, "two-stage (radial lines, eq. 21)"), (per, "maximum likelihood"))
                       if per.start is not None else ((per, "two-stage (radial lines, eq. 21)"),)):
