@@ -24,7 +24,16 @@ import numpy as np
 
 from ..cosim.components import Component, ContactRobotUnit, EstimatorUnit, StepFailure, Unit
 from ..cosim.master import Master
-from ..cosim.variables import Q_B, READING_STD, TAU_B, TIP_FORCE, TIP_POSITION, Variable, VariableTable, signal_variables
+from ..cosim.variables import (
+    TIP_FORCE,
+    TIP_POSITION,
+    Variable,
+    VariableTable,
+    q_b_rows,
+    reading_std_names,
+    signal_variables,
+    tau_b_rows,
+)
 from ..errors import InvalidInputError
 from ..model.description import load_robot
 from ..model.environment import SoftSphere, tangent_basis
@@ -55,9 +64,9 @@ class PathSpec:
         return v / np.linalg.norm(v)
 
 
-def controller_table() -> VariableTable:
+def controller_table(n_tubes: int = 2) -> VariableTable:
     inputs = signal_variables(TIP_FORCE, "input", (0.0,) * 3) + signal_variables(TIP_POSITION, "input", (0.0,) * 3)
-    outputs = signal_variables(Q_B, "output") + tuple(
+    outputs = signal_variables(q_b_rows(n_tubes), "output") + tuple(
         Variable(f"target_{c}_m", "Real", "output", None, "m", f"commanded tip target, {c}") for c in "xyz")
     outputs += (Variable("desired_force_N", "Real", "output", None, "N", "desired normal force"),
                 Variable("normal_force_N", "Real", "output", None, "N", "estimated normal force"),
@@ -69,7 +78,7 @@ class HybridControllerUnit(Unit):
     """Hybrid position/force controller (see the module docstring) as a co-simulation unit."""
 
     def __init__(self, robot, centre, radius, coefficients, path: PathSpec, design: ForceLoopDesign, start_eq):
-        super().__init__(controller_table())
+        super().__init__(controller_table(robot.n_tubes))
         self.robot, self.centre, self.radius = robot, np.asarray(centre), radius
         self.coefficients = np.asarray(coefficients)  # a_0..a_n of the perceived field
         self.path, self.design, self.start_eq = path, design, start_eq
@@ -114,12 +123,12 @@ class HybridControllerUnit(Unit):
         return sol.q_b.tolist() + target.tolist() + [self.path.force, normal_force, delta]
 
 
-def contact_parameters(sphere: SoftSphere, reading_std=None, seed: int = 0, start_force=None) -> dict:
+def contact_parameters(sphere: SoftSphere, reading_std=None, seed: int = 0, start_force=None, n_tubes: int = 2) -> dict:
     """The parameters of a contact robot unit (FMU or component) for this sphere, noise and start."""
-    std = np.zeros(4) if reading_std is None else np.asarray(reading_std, dtype=float)
+    std = np.zeros(2 * n_tubes) if reading_std is None else np.asarray(reading_std, dtype=float)
     params = {f"centre_{c}_m": x for c, x in zip("xyz", sphere.centre)} | {"radius_m": sphere.radius}
     params |= {f"a{i}_N_per_m{i}": a for i, a in enumerate(sphere.coefficients, start=1)}
-    params |= dict(zip(READING_STD, std.tolist())) | {"noise_seed": int(seed)}
+    params |= dict(zip(reading_std_names(n_tubes), std.tolist())) | {"noise_seed": int(seed)}
     start = np.zeros(3) if start_force is None else start_force
     return params | {f"start_contact_force_{c}_N": float(f) for c, f in zip("xyz", start)}
 
@@ -130,7 +139,7 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
     """controller -> robot (true contact; ``plant`` "gvs" or "rigid-link" with ``links`` links) ->
     estimator (``method``), Gauss-Seidel with step ``design.Ts``. ``start_force``: the contact force
     (N, spatial) the plant's first contact solve starts from. ``reading_std``: the noise of one
-    reading (N, N, N m, N m). ``friction``: the plant's inter-tube friction, in the state the
+    reading (2N values: N..., N m...). ``friction``: the plant's inter-tube friction, in the state the
     earlier stages left it (copied). ``fmus``: ``{"estimator": path, "contact": path}`` of built
     FMUs (``CtrEstimator.fmu``, ``CtrContactRobot.fmu``) to run instead of the in-process
     components (the rigid-link plant is a component only; the contact FMU has no friction)."""
@@ -140,7 +149,8 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
     m = Master(design.Ts, algorithm="gauss-seidel", on_fault="stop")
     m.add_component("controller", Component(HybridControllerUnit(robot, perceived.centre, perceived.radius,
                                                                  perceived.coefficients, path, design, start_ik)))
-    params = contact_parameters(true_sphere, reading_std, seed, start_force)
+    n = robot.n_tubes
+    params = contact_parameters(true_sphere, reading_std, seed, start_force, n)
     if plant == "rigid-link":
         m.add_component("robot", Component(RigidLinkContactRobotUnit(robot_file, true_sphere, links, friction)), params)
     elif "contact" in fmus:
@@ -151,15 +161,15 @@ def hybrid_master(robot_file, true_sphere, perceived, path: PathSpec, design: Fo
         m.add_component("robot", Component(FrictionContactRobotUnit(robot_file, true_sphere, friction)), params)
     est_params = {"frame": "spatial", "method": method}
     if reading_std is not None and np.all(np.asarray(reading_std) > 0):  # the estimator weights the sensors' noise
-        est_params |= dict(zip(READING_STD, np.asarray(reading_std, dtype=float).tolist()))
+        est_params |= dict(zip(reading_std_names(n), np.asarray(reading_std, dtype=float).tolist()))
     if "estimator" in fmus:
         m.add_fmu("estimator", fmus["estimator"], est_params)
     else:
         m.add_component("estimator", Component(EstimatorUnit(robot_file, shape_samples=2, frame="spatial")), est_params)
-    q_names = [name for name, _, _ in Q_B]
+    q_names = [name for name, _, _ in q_b_rows(n)]
     m.connect("controller", "robot", q_names)
     m.connect("controller", "estimator", q_names)
-    m.connect("robot", "estimator", [name for name, _, _ in TAU_B])
+    m.connect("robot", "estimator", [name for name, _, _ in tau_b_rows(n)])
     m.connect("estimator", "controller", [name for name, _, _ in TIP_FORCE] + [name for name, _, _ in TIP_POSITION])
     return m
 
