@@ -27,32 +27,45 @@ DEFAULT_ROBOT = shipped_models() / "table1.toml"
 
 def _robot(args):
     robot = load_robot(args.robot)
-    if args.basis_order is not None or args.steps is not None:
-        robot = robot.with_discretisation(basis_order=args.basis_order, steps=args.steps)
+    steps = args.steps
+    if steps is not None and len(steps) not in (1, 2 * robot.n_tubes):
+        raise InvalidInputError("--steps", len(steps), f"1 or {2 * robot.n_tubes} values (one per section of {robot.name})")
+    if args.basis_order is not None or steps is not None:
+        robot = robot.with_discretisation(basis_order=args.basis_order,
+                                          steps=None if steps is None else steps[0] if len(steps) == 1 else tuple(steps))
     return robot
 
 
 def _add_robot_args(p):
     p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot description file (TOML)")
     p.add_argument("--basis-order", type=int, default=None, help="strain-basis order of every section")
-    p.add_argument("--steps", type=int, nargs=4, default=None, metavar=("S1", "S2", "S3", "S4"),
-                   help="grid steps per section")
+    p.add_argument("--steps", type=int, nargs="+", default=None, metavar="S",
+                   help="grid steps: one for every section, or one per section (2N values, S1..S2N)")
 
 
-def _q_b(args):
-    return np.array([args.d_mm[0] * 1e-3, args.d_mm[1] * 1e-3, *np.radians(args.alpha_deg)])
+def _q_b(args, robot=None):
+    """``q_b`` (m, rad) from ``--d-mm`` (default: the robot's nominal insertion) and ``--alpha-deg``
+    (default: zeros), each with one value per tube."""
+    n = robot.n_tubes if robot is not None else len(args.d_mm)
+    d = np.array(robot.nominal_d) if args.d_mm is None else np.array(args.d_mm) * 1e-3
+    a = np.zeros(n) if args.alpha_deg is None else np.radians(args.alpha_deg)
+    for option, values in (("--d-mm", d), ("--alpha-deg", a)):
+        if values.size != n:
+            raise InvalidInputError(option, values.size, f"{n} values, one per tube of the robot")
+    return np.concatenate([d, a])
 
 
 def _print_equilibrium(eq):
     t = eq.tau_b
+    n = eq.robot.n_tubes
     print(f"converged      {eq.converged}  (residual {eq.residual_norm:.2e}, {eq.iterations} iterations)")
     if not eq.converged:
         print(f"               {eq.message}")
-    print(f"tau_D1  [N]    {t[0]: .6f}")
-    print(f"tau_D2  [N]    {t[1]: .6f}")
-    print(f"tau_a1  [N m]  {t[2]: .6f}")
-    print(f"tau_a2  [N m]  {t[3]: .6f}")
-    print(f"tau_D1 + tau_D2 [N] (friction-free sum, eq. 15) {t[0] + t[1]: .6f}")
+    for j in range(n):
+        print(f"tau_D{j + 1}  [N]    {t[j]: .6f}")
+    for j in range(n):
+        print(f"tau_a{j + 1}  [N m]  {t[n + j]: .6f}")
+    print(f"{' + '.join(f'tau_D{j + 1}' for j in range(n))} [N] (friction-free sum, eq. 15) {t[:n].sum(): .6f}")
     x, y, z = eq.tip_position * 1e3
     print(f"tip     [mm]   ({x:.4f}, {y:.4f}, {z:.4f})")
 
@@ -60,7 +73,7 @@ def _print_equilibrium(eq):
 def cmd_forward(args):
     robot = _robot(args)
     gravity = None if args.gravity_mps2 is None else np.array(args.gravity_mps2)
-    eq = forward(robot, _q_b(args), np.array(args.force_n), frame=args.frame, variant=args.variant, gravity=gravity)
+    eq = forward(robot, _q_b(args, robot), np.array(args.force_n), frame=args.frame, variant=args.variant, gravity=gravity)
     if args.json:
         print(json.dumps(eq.to_dict(), indent=2))
     else:
@@ -120,8 +133,10 @@ def cmd_estimate(args):
 
     robot = _robot(args)
     tau = np.array(args.tau_b)
-    est = estimate(robot, _q_b(args), tau, method=args.method, frame=args.frame, variant=args.variant,
-                   reading_std=None if args.noise_n is None else _study_std(args))
+    if tau.size != 2 * robot.n_tubes:
+        raise InvalidInputError("--tau-b", tau.size, f"{2 * robot.n_tubes} values (tau_D1..tau_DN N, tau_a1..tau_aN N m)")
+    est = estimate(robot, _q_b(args, robot), tau, method=args.method, frame=args.frame, variant=args.variant,
+                   reading_std=None if args.noise_n is None else _study_std(args, robot.n_tubes))
     if args.json:
         print(json.dumps(est.to_dict(), indent=2))
     else:
@@ -136,10 +151,10 @@ def cmd_estimate(args):
     return 0 if est.converged else 1
 
 
-def _study_std(args):
+def _study_std(args, n_tubes: int = 2):
     from ..estimation.readings import reading_std
 
-    return reading_std(args.noise_n, args.lever_arm_mm * 1e-3)
+    return reading_std(args.noise_n, args.lever_arm_mm * 1e-3, n_tubes)
 
 
 def cmd_estimate_study(args):
@@ -230,8 +245,9 @@ def build_parser():
 
     p = sub.add_parser("forward", help="forward problem: base kinematics + tip force -> shape and base loads")
     _add_robot_args(p)
-    p.add_argument("--d-mm", type=float, nargs=2, default=[40.0, 80.0], metavar=("D1", "D2"))
-    p.add_argument("--alpha-deg", type=float, nargs=2, default=[0.0, 0.0], metavar=("A1", "A2"))
+    p.add_argument("--d-mm", type=float, nargs="+", default=None, metavar="D",
+                   help="D1..DN, one per tube (default: the robot's nominal insertion, 40 80 for Table I)")
+    p.add_argument("--alpha-deg", type=float, nargs="+", default=None, metavar="A", help="a1..aN (default: zeros)")
     p.add_argument("--force-n", type=float, nargs=3, default=[0.0, 0.0, 0.0], metavar=("FX", "FY", "FZ"))
     p.add_argument("--frame", choices=("local", "spatial"), default="local")
     p.add_argument("--variant", choices=("energy", "projection"), default="energy")
@@ -248,9 +264,11 @@ def build_parser():
 
     p = sub.add_parser("estimate", help="estimate shape and tip force from base kinematics and base loads")
     _add_robot_args(p)
-    p.add_argument("--d-mm", type=float, nargs=2, default=[40.0, 80.0], metavar=("D1", "D2"))
-    p.add_argument("--alpha-deg", type=float, nargs=2, default=[0.0, 0.0], metavar=("A1", "A2"))
-    p.add_argument("--tau-b", type=float, nargs=4, required=True, metavar=("TAU_D1_N", "TAU_D2_N", "TAU_A1_NM", "TAU_A2_NM"))
+    p.add_argument("--d-mm", type=float, nargs="+", default=None, metavar="D",
+                   help="D1..DN, one per tube (default: the robot's nominal insertion, 40 80 for Table I)")
+    p.add_argument("--alpha-deg", type=float, nargs="+", default=None, metavar="A", help="a1..aN (default: zeros)")
+    p.add_argument("--tau-b", type=float, nargs="+", required=True, metavar="TAU",
+                   help="the 2N readings: tau_D1..tau_DN (N), then tau_a1..tau_aN (N m)")
     p.add_argument("--method", choices=("lm", "summed"), default="lm")
     p.add_argument("--frame", choices=("local", "spatial"), default="local")
     p.add_argument("--variant", choices=("energy", "projection"), default="energy")
