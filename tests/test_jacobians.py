@@ -5,6 +5,7 @@ import pytest
 from conftest import random_state
 
 from ctr_fmu._kernels.elastic import elastic_force
+from ctr_fmu._kernels.layout import MAX_TUBES
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu._kernels.se3 import inverse
 
@@ -69,7 +70,7 @@ def test_force_jacobian_is_exact_and_linear(model):
 def _energy_and_K(model, q, energy_variant):
     K = np.zeros(model.nq)
     E = elastic_force(q, model.arrays.ip, model.arrays.fp, energy_variant, K, np.zeros((4, 10)),
-                      np.zeros((4, 10)), np.zeros(model.nq))
+                      np.zeros((4, 10)), np.zeros(model.nq), np.zeros(MAX_TUBES), np.zeros(MAX_TUBES))
     return E, K
 
 

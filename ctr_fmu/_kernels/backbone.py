@@ -1,14 +1,15 @@
-"""Positions along tube 2 at arbitrary material abscissae (the robot's shape output).
+"""Positions along the innermost tube at arbitrary material abscissae (the robot's shape output).
 
-Inside the guide the tube lies on the x axis, ``r(X2) = (X2 - D2, 0, 0)``. Outside, a point in
-grid step k is reached from node k's frame by one 4th-order Zanna-Magnus step over the partial
-interval, with the same strain polynomial: the sampled shape has the accuracy of the sweep itself.
+Inside the guide the tube lies on the x axis, ``r(X) = (X - D_N, 0, 0)``. Outside, a point in
+grid step k of an exterior section is reached from node k's frame by one 4th-order Zanna-Magnus
+step of the section's backbone over the partial interval, with the same strain polynomial: the
+sampled shape has the accuracy of the sweep itself (docs/model.md §3).
 """
 
 import numpy as np
 
 from ._jit import njit
-from .layout import B13, B24, BLOCK_SECTION, FP_L1, FP_L2, IP_M, IP_N, WORK_WIDTH
+from .layout import IP_BSEC, IP_M, IP_N, IP_NT, IP_SB0, WORK_WIDTH, section_span
 from .se3 import ad_into, expmap_into
 from .strain import GAUSS, block_basis, mode_value
 
@@ -19,7 +20,7 @@ SQRT3 = np.sqrt(3.0)
 def _partial_step(q, ip, fp, block, x0, x1, frame, out, work):
     """Position at material abscissa ``x1`` from the node frame at ``x0`` (one Zanna step)."""
     val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = ip[IP_M + BLOCK_SECTION[block]]
+    m = ip[IP_M + ip[IP_BSEC + block]]
     h = x1 - x0
     xa = np.zeros(6)
     xb = np.zeros(6)
@@ -41,29 +42,25 @@ def _partial_step(q, ip, fp, block, x0, x1, frame, out, work):
 
 
 @njit
-def backbone_positions(q, ip, fp, frames, X2, out):
-    """Fill ``out[i]`` with the spatial position of tube 2's material point ``X2[i]`` (m)."""
-    D1 = q[0]
-    D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
-    N3 = ip[IP_N + 2]
-    N4 = ip[IP_N + 3]
-    dD = D2 - D1
-    b4 = L1 + dD
+def backbone_positions(q, ip, fp, frames, X, out):
+    """Fill ``out[i]`` with the spatial position of the innermost tube's material point ``X[i]`` (m)."""
+    n = ip[IP_NT]
     work = np.zeros((4, WORK_WIDTH))
-    h3 = (L1 - D1) / N3
-    h4 = (L2 - b4) / N4
-    for i in range(X2.shape[0]):
-        x = X2[i]
-        if x <= D2:
-            out[i, 0] = x - D2
+    for i in range(X.shape[0]):
+        x = X[i] - q[n - 1]  # spatial arc length from the orifice
+        if x <= 0.0:
+            out[i, 0] = x
             out[i, 1] = 0.0
             out[i, 2] = 0.0
-        elif x <= b4:
-            X1 = x - dD
-            k = min(int((X1 - D1) / h3), N3 - 1)
-            _partial_step(q, ip, fp, B13, D1 + k * h3, X1, frames[k], out[i], work)
-        else:
-            k = min(int((x - b4) / h4), N4 - 1)
-            _partial_step(q, ip, fp, B24, b4 + k * h4, x, frames[N3 + 1 + k], out[i], work)
+            continue
+        f0 = 0
+        for p in range(n):  # the exterior section holding x, or the last one
+            s = n + p
+            N = ip[IP_N + s]
+            xa, xb = section_span(q, ip, fp, s)
+            if x <= xb or p == n - 1:
+                h = (xb - xa) / N
+                k = min(int((x - xa) / h), N - 1)
+                _partial_step(q, ip, fp, ip[IP_SB0 + s], xa + k * h + q[p], x + q[p], frames[f0 + k], out[i], work)
+                break
+            f0 += N + 1

@@ -1,250 +1,178 @@
-"""Elastic energy and generalised elastic force K(q) (docs/model.md §5.1-5.3; the seed's lost Appendix).
+"""Elastic energy and generalised elastic force K(q) (docs/model.md §5.1-5.3, docs/ntubes.md §5.3;
+the seed's lost Appendix), one generic loop over the 2N sections of the section table.
 
 Energy: ``E = sum over (tube, section) of int 1/2 (k - k^o)^T C (k - k^o) dX`` with
 ``C = diag(GJ, EI, EI)``, by two-point Gauss quadrature on each section's grid (which moves with
-D1, D2). Inside the guide (S1, S2) the tubes are straight, ``k = [k_x, 0, 0]``, and store their
-precurvature energy ``1/2 EI |k^o|^2`` (docs/model.md §5.3).
+D). At a Gauss point of section s at the spatial abscissa x, the backbone b (the section's
+outermost tube) has the strain of its block at ``X_b = x + D_b``; an inner tube t, at
+``X_t = x + D_t``, is the backbone rolled by its relative angle theta_t,
+``k_t = R_x(-theta_t) k_b + theta_t' e1``. Inside the guide every strain is a torsion, so the
+angle drops out, and the tubes store their precurvature energy ``1/2 EI |k^o|^2``
+(docs/model.md §5.3).
 
 Two variants of K:
 
 * ``projection`` (variant A, the seed's d'Alembert projection): the integrals of
-  ``(d xi/d q at fixed material X)^T m`` over the current domains.
+  ``(d xi/d q at fixed material X)^T m`` over the current domains: the block's basis, the sliding
+  term ``k_b'(X_b) (dD_b - dD_t)`` of an inner tube over its backbone and the torsional coupling
+  ``(d e_t/d theta_t) d theta_t/dq``.
 * ``energy`` (variant B, the default): ``K = dE/dq`` exactly, for the discrete energy. It adds to
   A the derivative of the moving quadrature grid, ``1/2 [dh/dq e + h de/dX dX/dq]`` per Gauss
-  point, whose sum tends to the interface energy jumps of docs/model.md §5.2 (the sleeve's configurational
-  force) as the grid is refined. ``K_s`` and ``K_a`` rows coincide in both variants.
+  point, whose sum tends to the interface energy jumps of docs/model.md §5.2 (the sleeve's
+  configurational force) as the grid is refined. ``K_s`` and ``K_a`` rows coincide in both variants.
 """
 
 import numpy as np
 
 from ._jit import njit
-from .layout import B12, B13, B21, B24, BT2, BT3, FP_EI1, FP_EI2, FP_GJ1, FP_GJ2, FP_L1, FP_L2, IP_N, IP_OFF, precurvature
-from .strain import GAUSS, block_basis, mode_value, theta_base
+from .layout import (
+    FP_EI,
+    FP_GJ,
+    IP_BW,
+    IP_EXA,
+    IP_N,
+    IP_NT,
+    IP_OFF,
+    IP_SB0,
+    IP_SBB,
+    MAX_TUBES,
+    length_rate,
+    point_rate,
+    precurvature,
+    section_span,
+    tube_constant,
+)
+from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
+
+
+@njit(inline="always")
+def _grid_terms(fp, s, N, n, f, tube, w, e, de, K):
+    """Energy variant: ``K[D_j] += 1/2 dh/dD_j e + w de/dX dX/dD_j`` for one Gauss point (module docstring)."""
+    for j in range(n):
+        K[j] += 0.5 * length_rate(fp, s, j) / N * e + w * de * point_rate(fp, s, f, tube, j)
 
 
 @njit
-def _guide_tube_torsion(q, ip, fp, variant_energy, K, work, tube_is_outer):
-    """S1 (tube 2) or S2 (tube 1): straight, torsion only; returns the energy of that part."""
-    D1 = q[0]
-    D2 = q[1]
-    if tube_is_outer:
-        N = ip[IP_N + 1]
-        h = D1 / N
-        dh1, dh2 = 1.0 / N, 0.0
-        b = B12
-        GJ = fp[FP_GJ1]
-        EI = fp[FP_EI1]
-        tube = 0
-    else:
-        N = ip[IP_N + 0]
-        h = (D2 - D1) / N
-        dh1, dh2 = -1.0 / N, 1.0 / N
-        b = B21
-        GJ = fp[FP_GJ2]
-        EI = fp[FP_EI2]
-        tube = 1
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    off = ip[IP_OFF + b]
-    E = 0.0 * q[0]
-    for k in range(N):
-        for c in GAUSS:
-            X = (k + c) * h
-            m = block_basis(ip, fp, b, X, val, der, der2, anti)
-            kx = mode_value(q, ip, b, 0, m, val)
-            ky0, kz0, dky0, dkz0 = precurvature(fp, tube, X)
-            e = 0.5 * GJ * kx * kx + 0.5 * EI * (ky0 * ky0 + kz0 * kz0)
-            w = 0.5 * h
-            E += w * e
-            for i in range(m):
-                K[off + i] += w * GJ * kx * val[i]
-            if variant_energy:
-                dedX = GJ * kx * mode_value(q, ip, b, 0, m, der) + EI * (ky0 * dky0 + kz0 * dkz0)
-                K[0] += 0.5 * (dh1 * e + h * dedX * (k + c) * dh1)
-                K[1] += 0.5 * (dh2 * e + h * dedX * (k + c) * dh2)
-    return E
-
-
-@njit
-def _guide_inner_over_outer(q, ip, fp, variant_energy, K, work, work2):
-    """Tube 2 in S2: ``k2x = k12x(X2 - dD) + theta2'(X2)``; returns its energy."""
-    D1 = q[0]
-    D2 = q[1]
-    dD = D2 - D1
-    N = ip[IP_N + 1]
-    h = D1 / N
-    GJ = fp[FP_GJ2]
-    EI = fp[FP_EI2]
+def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
+    """Energy of section s, and its terms of K (module docstring); ``th0``/``stq`` are N-entry
+    scratch vectors (angle bases, summed torsional couplings)."""
+    n = ip[IP_NT]
+    bt = ip[IP_SBB + s]
+    bb = ip[IP_SB0 + s]
+    width = ip[IP_BW + bb]
+    exterior = s >= n
+    N = ip[IP_N + s]
+    xa, xb = section_span(q, ip, fp, s)
+    h = (xb - xa) / N
+    w = 0.5 * h
+    ob = ip[IP_OFF + bb]
+    GJb = tube_constant(fp, bt, FP_GJ)
+    EIb = tube_constant(fp, bt, FP_EI)
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
-    o12 = ip[IP_OFF + B12]
-    ot2 = ip[IP_OFF + BT2]
+    p = s - n
+    for t in range(bt + 1, n):
+        stq[t] = 0.0
+        th0[t] = angle_value(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], work2) if exterior else 0.0 * q[0]
     E = 0.0 * q[0]
     for k in range(N):
         for c in GAUSS:
-            X1 = (k + c) * h
-            X2 = X1 + dD
-            m = block_basis(ip, fp, B12, X1, val, der, der2, anti)
-            mt = block_basis(ip, fp, BT2, X2, tv, td, td2, ta)
-            k1x = mode_value(q, ip, B12, 0, m, val)
-            dk1x = mode_value(q, ip, B12, 0, m, der)
-            kx = k1x + mode_value(q, ip, BT2, 0, mt, tv)
-            ky0, kz0, dky0, dkz0 = precurvature(fp, 1, X2)
-            e = 0.5 * GJ * kx * kx + 0.5 * EI * (ky0 * ky0 + kz0 * kz0)
-            w = 0.5 * h
+            f = (k + c) / N
+            x = xa + (k + c) * h
+            Xb = x + q[bt]
+            m = block_basis(ip, fp, bb, Xb, val, der, der2, anti)
+            k0 = mode_value(q, ip, bb, 0, m, val)
+            d0 = mode_value(q, ip, bb, 0, m, der)
+            k1 = 0.0 * k0
+            k2 = 0.0 * k0
+            d1 = 0.0 * k0
+            d2 = 0.0 * k0
+            if width == 3:
+                k1 = mode_value(q, ip, bb, 1, m, val)
+                k2 = mode_value(q, ip, bb, 2, m, val)
+                d1 = mode_value(q, ip, bb, 1, m, der)
+                d2 = mode_value(q, ip, bb, 2, m, der)
+            # the backbone
+            ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
+            mx = GJb * k0
+            my = EIb * (k1 - ky0)
+            mz = EIb * (k2 - kz0)
+            e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
             E += w * e
-            mx = GJ * kx
             for i in range(m):
-                K[o12 + i] += w * mx * val[i]
-            for i in range(mt):
-                K[ot2 + i] += w * mx * tv[i]
-            # fixed material X2: X1 = X2 - D2 + D1 moves with D
-            K[0] += w * mx * dk1x
-            K[1] -= w * mx * dk1x
+                K[ob + i] += w * mx * val[i]
+            if width == 3:
+                for i in range(m):
+                    K[ob + m + i] += w * my * val[i]
+                    K[ob + 2 * m + i] += w * mz * val[i]
             if variant_energy:
-                dedX = mx * (dk1x + mode_value(q, ip, BT2, 0, mt, td)) + EI * (ky0 * dky0 + kz0 * dkz0)
-                dX1 = (k + c) / N  # d X1_g / d D1; d X2_g = dX1 + (-1, +1)
-                K[0] += 0.5 * (e / N + h * dedX * (dX1 - 1.0))
-                K[1] += 0.5 * (h * dedX * 1.0)
-    return E
-
-
-@njit
-def _exterior_overlap(q, ip, fp, variant_energy, K, work, work2, dth):
-    """S3: tube 1 (``xi_1 = P6 q13 + e4``) and tube 2 (``k2 = R_x(-theta) k1 + theta3' e1``)."""
-    D1 = q[0]
-    D2 = q[1]
-    dD = D2 - D1
-    L1 = fp[FP_L1]
-    N = ip[IP_N + 2]
-    h = (L1 - D1) / N
-    GJ1, EI1, GJ2, EI2 = fp[FP_GJ1], fp[FP_EI1], fp[FP_GJ2], fp[FP_EI2]
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
-    o13 = ip[IP_OFF + B13]
-    ot3 = ip[IP_OFF + BT3]
-    nq = K.shape[0]
-    th0 = theta_base(q, ip, fp, dth, work2)
-    E = 0.0 * q[0]
-    for k in range(N):
-        for c in GAUSS:
-            X1 = D1 + (k + c) * h
-            X2 = X1 + dD
-            w = 0.5 * h
-            m = block_basis(ip, fp, B13, X1, val, der, der2, anti)
-            k1x = mode_value(q, ip, B13, 0, m, val)
-            k1y = mode_value(q, ip, B13, 1, m, val)
-            k1z = mode_value(q, ip, B13, 2, m, val)
-            d1x = mode_value(q, ip, B13, 0, m, der)
-            d1y = mode_value(q, ip, B13, 1, m, der)
-            d1z = mode_value(q, ip, B13, 2, m, der)
-            # tube 1
-            ky0, kz0, dky0, dkz0 = precurvature(fp, 0, X1)
-            m1x = GJ1 * k1x
-            m1y = EI1 * (k1y - ky0)
-            m1z = EI1 * (k1z - kz0)
-            e1 = 0.5 * (k1x * m1x + (k1y - ky0) * m1y + (k1z - kz0) * m1z)
-            E += w * e1
-            for i in range(m):
-                K[o13 + i] += w * m1x * val[i]
-                K[o13 + m + i] += w * m1y * val[i]
-                K[o13 + 2 * m + i] += w * m1z * val[i]
-            # tube 2
-            mt = block_basis(ip, fp, BT3, X2, tv, td, td2, ta)
-            theta = th0 + mode_value(q, ip, BT3, 0, mt, ta)
-            t1 = mode_value(q, ip, BT3, 0, mt, tv)
-            t2 = mode_value(q, ip, BT3, 0, mt, td)
-            ct = np.cos(theta)
-            st = np.sin(theta)
-            r1 = ct * k1y + st * k1z  # R_x(-theta) k1
-            r2 = -st * k1y + ct * k1z
-            ay0, az0, day0, daz0 = precurvature(fp, 1, X2)
-            m2x = GJ2 * (k1x + t1)
-            m2y = EI2 * (r1 - ay0)
-            m2z = EI2 * (r2 - az0)
-            e2 = 0.5 * ((k1x + t1) * m2x + (r1 - ay0) * m2y + (r2 - az0) * m2z)
-            E += w * e2
-            # m2 in tube-1 axes: R_x(theta) m2
-            bx = m2x
-            by = ct * m2y - st * m2z
-            bz = st * m2y + ct * m2z
-            for i in range(m):
-                K[o13 + i] += w * bx * val[i]
-                K[o13 + m + i] += w * by * val[i]
-                K[o13 + 2 * m + i] += w * bz * val[i]
-            sl = bx * d1x + by * d1y + bz * d1z  # sliding of tube 2 along tube 1
-            K[0] += w * sl
-            K[1] -= w * sl
-            tq = m2y * r2 - m2z * r1  # d e2 / d theta: the CTR torsional coupling
+                de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
+                _grid_terms(fp, s, N, n, f, bt, w, e, de, K)
+            # the inner tubes
+            for t in range(bt + 1, n):
+                blk = bb + t - bt
+                ot = ip[IP_OFF + blk]
+                Xt = x + q[t]
+                mt = block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
+                t1 = mode_value(q, ip, blk, 0, mt, tv)
+                t2 = mode_value(q, ip, blk, 0, mt, td)
+                ct = 1.0 + 0.0 * k0
+                st = 0.0 * k0
+                if exterior:
+                    theta = th0[t] + mode_value(q, ip, blk, 0, mt, ta)
+                    ct = np.cos(theta)
+                    st = np.sin(theta)
+                r1 = ct * k1 + st * k2  # R_x(-theta) k_b
+                r2 = -st * k1 + ct * k2
+                ay0, az0, day0, daz0 = precurvature(fp, t, Xt)
+                GJ = tube_constant(fp, t, FP_GJ)
+                EI = tube_constant(fp, t, FP_EI)
+                nx = GJ * (k0 + t1)
+                ny = EI * (r1 - ay0)
+                nz = EI * (r2 - az0)
+                et = 0.5 * ((k0 + t1) * nx + (r1 - ay0) * ny + (r2 - az0) * nz)
+                E += w * et
+                # the moment in the backbone's axes: R_x(theta) m_t
+                by = ct * ny - st * nz
+                bz = st * ny + ct * nz
+                for i in range(m):
+                    K[ob + i] += w * nx * val[i]
+                if width == 3:
+                    for i in range(m):
+                        K[ob + m + i] += w * by * val[i]
+                        K[ob + 2 * m + i] += w * bz * val[i]
+                sl = w * (nx * d0 + by * d1 + bz * d2)  # sliding of tube t along the backbone
+                K[bt] += sl
+                K[t] -= sl
+                tq = ny * r2 - nz * r1  # d e_t / d theta_t: the CTR torsional coupling
+                stq[t] += w * tq
+                for i in range(mt):
+                    K[ot + i] += w * (tq * ta[i] + nx * tv[i])
+                if variant_energy:
+                    # d k_t/d X_t = R_x(-theta) k_b' + theta' (0, r2, -r1) + theta'' e1
+                    s1 = ct * d1 + st * d2 + t1 * r2
+                    s2 = -st * d1 + ct * d2 - t1 * r1
+                    de = nx * (d0 + t2) + ny * (s1 - day0) + nz * (s2 - daz0)
+                    _grid_terms(fp, s, N, n, f, t, w, et, de, K)
+    if exterior:
+        nq = q.shape[0]
+        for t in range(bt + 1, n):
+            angle_gradient(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], dth, work2)
             for i in range(nq):
-                K[i] += w * tq * dth[i]
-            for i in range(mt):
-                K[ot3 + i] += w * (tq * ta[i] + m2x * tv[i])
-            if variant_energy:
-                dX1 = 1.0 - (k + c) / N  # d X1_g / d D1; d X2_g = dX1 + (-1, +1)
-                de1 = m1x * d1x + m1y * (d1y - dky0) + m1z * (d1z - dkz0)
-                K[0] += 0.5 * (-e1 / N + h * de1 * dX1)
-                # d k2/d X2 = R_x(-theta) k1' + theta3' (0, r2, -r1) + theta3'' e1
-                s1 = ct * d1y + st * d1z + t1 * r2
-                s2 = -st * d1y + ct * d1z - t1 * r1
-                de2 = m2x * (d1x + t2) + m2y * (s1 - day0) + m2z * (s2 - daz0)
-                K[0] += 0.5 * (-e2 / N + h * de2 * (dX1 - 1.0))
-                K[1] += 0.5 * (h * de2)
+                K[i] += stq[t] * dth[i]
     return E
 
 
 @njit
-def _exterior_inner(q, ip, fp, variant_energy, K, work):
-    """S4: tube 2 alone, ``xi_2 = P6 q24 + e4`` on X2 in [L1 + dD, L2]."""
-    D1 = q[0]
-    D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
-    b4 = L1 + D2 - D1
-    N = ip[IP_N + 3]
-    h = (L2 - b4) / N
-    GJ, EI = fp[FP_GJ2], fp[FP_EI2]
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    o24 = ip[IP_OFF + B24]
-    E = 0.0 * q[0]
-    for k in range(N):
-        for c in GAUSS:
-            X2 = b4 + (k + c) * h
-            w = 0.5 * h
-            m = block_basis(ip, fp, B24, X2, val, der, der2, anti)
-            kx = mode_value(q, ip, B24, 0, m, val)
-            ky = mode_value(q, ip, B24, 1, m, val)
-            kz = mode_value(q, ip, B24, 2, m, val)
-            ky0, kz0, dky0, dkz0 = precurvature(fp, 1, X2)
-            mx = GJ * kx
-            my = EI * (ky - ky0)
-            mz = EI * (kz - kz0)
-            e = 0.5 * (kx * mx + (ky - ky0) * my + (kz - kz0) * mz)
-            E += w * e
-            for i in range(m):
-                K[o24 + i] += w * mx * val[i]
-                K[o24 + m + i] += w * my * val[i]
-                K[o24 + 2 * m + i] += w * mz * val[i]
-            if variant_energy:
-                de = (mx * mode_value(q, ip, B24, 0, m, der) + my * (mode_value(q, ip, B24, 1, m, der) - dky0)
-                      + mz * (mode_value(q, ip, B24, 2, m, der) - dkz0))
-                frac = (k + c) / N  # X2_g = b4 + frac (L2 - b4): d/dD1 = -(1 - frac), d/dD2 = 1 - frac
-                K[0] += 0.5 * (e / N - h * de * (1.0 - frac))
-                K[1] += 0.5 * (-e / N + h * de * (1.0 - frac))
-    return E
-
-
-@njit
-def elastic_force(q, ip, fp, variant_energy, K, work, work2, dth):
+def elastic_force(q, ip, fp, variant_energy, K, work, work2, dth, th0, stq):
     """Fill ``K`` (zeroed here) with K(q) and return the elastic energy E(q) (J).
 
-    ``work``/``work2`` are (4, m_max) scratch arrays, ``dth`` an ``nq`` scratch vector, all of
-    ``q``'s dtype.
+    ``work``/``work2`` are (4, m_max) scratch arrays, ``dth`` an ``nq`` and ``th0``/``stq``
+    ``MAX_TUBES`` scratch vectors, all of ``q``'s dtype.
     """
     for i in range(K.shape[0]):
         K[i] = 0.0
-    E = _guide_tube_torsion(q, ip, fp, variant_energy, K, work, False)
-    E += _guide_tube_torsion(q, ip, fp, variant_energy, K, work, True)
-    E += _guide_inner_over_outer(q, ip, fp, variant_energy, K, work, work2)
-    E += _exterior_overlap(q, ip, fp, variant_energy, K, work, work2, dth)
-    E += _exterior_inner(q, ip, fp, variant_energy, K, work)
+    E = 0.0 * q[0]
+    for s in range(2 * ip[IP_NT]):
+        E += _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq)
     return E

@@ -25,20 +25,19 @@ from .layout import (
     BLOCK_SECTION,
     BT2,
     BT3,
-    FP_EI1,
-    FP_EI2,
-    FP_GJ1,
-    FP_GJ2,
-    FP_L1,
-    FP_L2,
+    FP_EI,
+    FP_GJ,
+    FP_L,
     FP_PC,
+    IP_EXA,
     IP_M,
     IP_N,
     IP_OFF,
     PC_STRIDE,
     precurvature,
+    tube_constant,
 )
-from .strain import GAUSS, block_basis, mode_value, theta_base
+from .strain import GAUSS, angle_gradient, block_basis, mode_value
 
 # rows of the gradient scratch ``G`` (one per differentiated quantity)
 N_GRAD = 40
@@ -162,16 +161,16 @@ def _guide_tube_torsion_tangent(q, ip, fp, variant_energy, dK, work, G, tube_is_
         h = D1 / N
         dh1, dh2 = 1.0 / N, 0.0
         b = B12
-        GJ = fp[FP_GJ1]
-        EI = fp[FP_EI1]
+        GJ = tube_constant(fp, 0, FP_GJ)
+        EI = tube_constant(fp, 0, FP_EI)
         tube = 0
     else:
         N = ip[IP_N + 0]
         h = (D2 - D1) / N
         dh1, dh2 = -1.0 / N, 1.0 / N
         b = B21
-        GJ = fp[FP_GJ2]
-        EI = fp[FP_EI2]
+        GJ = tube_constant(fp, 1, FP_GJ)
+        EI = tube_constant(fp, 1, FP_EI)
         tube = 1
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     off = ip[IP_OFF + b]
@@ -215,8 +214,8 @@ def _guide_inner_over_outer_tangent(q, ip, fp, variant_energy, dK, work, work2, 
     h = D1 / N
     dh1 = 1.0 / N
     w = 0.5 * h
-    GJ = fp[FP_GJ2]
-    EI = fp[FP_EI2]
+    GJ = tube_constant(fp, 1, FP_GJ)
+    EI = tube_constant(fp, 1, FP_EI)
     nq = q.shape[0]
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
@@ -329,13 +328,14 @@ def _exterior_overlap_tangent(q, ip, fp, variant_energy, dK, work, work2, dth, G
     D1 = q[0]
     D2 = q[1]
     dD = D2 - D1
-    L1 = fp[FP_L1]
+    L1 = tube_constant(fp, 0, FP_L)
     N = ip[IP_N + 2]
     h = (L1 - D1) / N
     dh1 = -1.0 / N
     w = 0.5 * h
     dw1 = 0.5 * dh1
-    GJ1, EI1, GJ2, EI2 = fp[FP_GJ1], fp[FP_EI1], fp[FP_GJ2], fp[FP_EI2]
+    GJ1, EI1 = tube_constant(fp, 0, FP_GJ), tube_constant(fp, 0, FP_EI)
+    GJ2, EI2 = tube_constant(fp, 1, FP_GJ), tube_constant(fp, 1, FP_EI)
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
     o13 = ip[IP_OFF + B13]
@@ -347,7 +347,7 @@ def _exterior_overlap_tangent(q, ip, fp, variant_energy, dK, work, work2, dth, G
     nl = lth + 1
     nr = lth  # local rows: D1, D2, q13, qt3
     nq = q.shape[0]
-    th0 = theta_base(q, ip, fp, dth, work2)
+    th0 = angle_gradient(q, ip, fp, ip[IP_EXA + 1], dth, work2)
     for r in range(nr):
         for j in range(nl):
             dKl[r, j] = 0.0
@@ -514,14 +514,14 @@ def _exterior_inner_tangent(q, ip, fp, variant_energy, dK, work, G, dKl):
     columns D1, D2, q24."""
     D1 = q[0]
     D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
+    L1 = tube_constant(fp, 0, FP_L)
+    L2 = tube_constant(fp, 1, FP_L)
     b4 = L1 + D2 - D1
     N = ip[IP_N + 3]
     h = (L2 - b4) / N
     dh1, dh2 = 1.0 / N, -1.0 / N
     w = 0.5 * h
-    GJ, EI = fp[FP_GJ2], fp[FP_EI2]
+    GJ, EI = tube_constant(fp, 1, FP_GJ), tube_constant(fp, 1, FP_EI)
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     o24 = ip[IP_OFF + B24]
     m = ip[IP_M + BLOCK_SECTION[B24]]

@@ -1,36 +1,55 @@
-"""Kinematics and generalised forces with moving section boundaries (seed eqs. 9-11, 14; docs/model.md §3, §4).
+"""Kinematics and generalised forces with moving section boundaries (seed eqs. 9-11, 14; docs/model.md §3, §4,
+docs/ntubes.md §5.4).
 
-The exterior sections S3 (backbone = tube 1, material X1 in [D1, L1]) and S4 (tube 2, X2 in
-[L1 + dD, L2]) are integrated on grids whose ends move with D1, D2, by 4th-order Zanna-Magnus
+The N exterior sections (section N + p has backbone tube p, material X_p from the end of tube p - 1,
+or the orifice, to L_p) are integrated on grids whose ends move with D, by 4th-order Zanna-Magnus
 steps with two Gauss points per step:
 
     Om_k = (h/2)(xa + xb) + (sqrt3 h^2/12) ad_xa xb,        g_{k+1} = g_k exp(Om_k).
 
-The grid Jacobian recursion of docs/model.md §4.3 (exact for the discretised kinematics),
+The first node frame is the orifice frame ``g_x(roll)``; at the end of tube p the next backbone's
+frame is ``g_p(L_p) g_x(I_p)``, ``I_p`` tube p + 1's relative angle there (the interface angle of the
+angle table). The grid Jacobian recursion of docs/model.md §4.3 (exact for the discretised kinematics),
 
     J_{k+1} = Ad_{exp(-Om_k)} [ J_k + T(Om_k) dOm_k/dq ]
     dOm_k/dq = [(xa + xb)/2 + (sqrt3 h/6) ad_xa xb] dh/dq + (h/2)(Ma + Mb)
                + (sqrt3 h^2/12)(ad_xa Mb - ad_xb Ma),   Mi = d xi/dq|_X (x_i) + xi'(x_i) dx_i/dq,
 
-starts from the orifice frame's ``Jo`` (docs/model.md §4.2 item 3) in S3 and from tube 2's S3/S4 interface
-frame ``J2b4`` (item 7) in S4. It is never formed column by column here: the generalised force of
-node wrenches ``w_n`` (tip force, gravity), ``Q = sum_n J_n^T w_n`` (seed eq. 14), is accumulated
-by the transposed recursion, a backward sweep of the wrench ``Lambda``:
+starts from the orifice frame's ``Jo = e1 droll/dq`` (docs/model.md §4.2 item 3) and, at each
+interface, from ``Ad_{g_x(-I_p)} J + e1 dI_p/dq`` (item 7, the total derivative of the angle at
+the moving point). It is never formed column by column here: the generalised force of node
+wrenches ``w_n`` (tip force, gravity), ``Q = sum_n J_n^T w_n`` (seed eq. 14), is accumulated by the
+transposed recursion, a backward sweep of the wrench ``Lambda``:
 
     mu_k = Ad_{exp(-Om_k)}^T Lambda_{k+1},   Q += dOm_k^T T(Om_k)^T mu_k,   Lambda_k = mu_k + w_k,
 
-ending with ``Q += J_0^T Lambda_0``. The tip Jacobian is the same sweep with unit tip wrenches.
-Gravity is the exact derivative of the discrete potential ``-sum_n s_n h mu a_g . r_n`` (Simpson
-weights ``s_n`` on the grid nodes), consistent with the discrete elastic energy.
+ending at each interface with ``Q += (e1 . Lambda) dI_p/dq`` and the wrench rotated into the outer
+tube's frame, and at the orifice with ``Q += (e1 . Lambda) droll/dq``. The tip Jacobian is the same
+sweep with unit tip wrenches. Gravity is the exact derivative of the discrete potential
+``-sum_n s_n h mu a_g . r_n`` (Simpson weights ``s_n`` on the grid nodes, ``mu`` the mass per
+length of the section's tubes), consistent with the discrete elastic energy.
 """
 
 import numpy as np
 
 from ..model.robot import MAX_BASIS_ORDER
 from ._jit import njit
-from .layout import B12, B13, B24, BLOCK_SECTION, BT3, FP_L1, FP_L2, FP_MU1, FP_MU2, IP_M, IP_N, IP_OFF
+from .layout import (
+    FP_MU,
+    IP_BSEC,
+    IP_EXI,
+    IP_M,
+    IP_N,
+    IP_NT,
+    IP_OFF,
+    IP_SB0,
+    length_rate,
+    point_rate,
+    section_span,
+    tube_constant,
+)
 from .se3 import ad_into, expmap_into, rot_x_into, tangent_coefficients
-from .strain import GAUSS, block_basis, mode_value, orifice_roll, theta_base
+from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
 
 SQRT3 = np.sqrt(3.0)
 
@@ -72,7 +91,7 @@ def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work):
     """Zanna-Magnus sweep of one section from the node frame ``frames[f0]`` (set by the caller):
     records each step in ``traj[s0 + k]`` and the node frames ``frames[f0 + k + 1]``."""
     val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = ip[IP_M + BLOCK_SECTION[block]]
+    m = ip[IP_M + ip[IP_BSEC + block]]
     h = (b0 - a0) / N
     c = SQRT3 * h * h / 12.0
     for k in range(N):
@@ -110,64 +129,57 @@ def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work):
 
 
 @njit
-def forward_kinematics(q, ip, fp, frames, traj, work, dth):
-    """Node frames of S3 then S4 (``frames``, N3 + N4 + 2 entries) and the per-step record.
-
-    Returns ``(theta_b4, theta3'(b4))``, the relative twist of tube 2 at the S3/S4 interface.
-    ``dth`` is an nq scratch vector.
-    """
-    D1 = q[0]
-    D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
-    N3 = ip[IP_N + 2]
-    N4 = ip[IP_N + 3]
-    roll, _ = orifice_roll(q, ip, fp, work)
-    rot_x_into(roll, frames[0])  # g_x(roll), seed eq. 4
-    _forward_section(q, ip, fp, B13, N3, D1, L1 + 0.0 * D1, frames, 0, traj, 0, work)
-    b4 = L1 + D2 - D1
-    th0 = theta_base(q, ip, fp, dth, work)
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    mt = block_basis(ip, fp, BT3, b4, val, der, der2, anti)
-    theta = th0 + mode_value(q, ip, BT3, 0, mt, anti)
-    t3 = mode_value(q, ip, BT3, 0, mt, val)
-    g = frames[N3]  # tube 2's frame at the interface: g(L1) g_x(theta)
-    g4 = frames[N3 + 1]
-    ct = np.cos(theta)
-    st = np.sin(theta)
-    for r in range(4):
-        g4[r, 0] = g[r, 0]
-        g4[r, 1] = ct * g[r, 1] + st * g[r, 2]
-        g4[r, 2] = -st * g[r, 1] + ct * g[r, 2]
-        g4[r, 3] = g[r, 3]
-    _forward_section(q, ip, fp, B24, N4, b4, L2 + 0.0 * D1, frames, N3 + 1, traj, N3, work)
-    return theta, t3
+def forward_kinematics(q, ip, fp, frames, traj, work):
+    """Node frames of the exterior sections (``frames``, their steps + 1 each, section by section;
+    the first node of each is the backbone's frame at the section's start) and the per-step record."""
+    n = ip[IP_NT]
+    rot_x_into(angle_value(q, ip, fp, 0, work), frames[0])  # g_x(roll), seed eq. 4
+    f0 = 0
+    for p in range(n):
+        s = n + p
+        N = ip[IP_N + s]
+        xa, xb = section_span(q, ip, fp, s)
+        _forward_section(q, ip, fp, ip[IP_SB0 + s], N, xa + q[p], xb + q[p], frames, f0, traj, f0 - p, work)
+        if p < n - 1:  # the next backbone's frame at the interface: g_p(L_p) g_x(I_p)
+            theta = angle_value(q, ip, fp, ip[IP_EXI + p], work)
+            g = frames[f0 + N]
+            g1 = frames[f0 + N + 1]
+            ct = np.cos(theta)
+            st = np.sin(theta)
+            for r in range(4):
+                g1[r, 0] = g[r, 0]
+                g1[r, 1] = ct * g[r, 1] + st * g[r, 2]
+                g1[r, 2] = -st * g[r, 1] + ct * g[r, 2]
+                g1[r, 3] = g[r, 3]
+        f0 += N + 1
 
 
 @njit(inline="always")
-def _node_gravity(g, grav, weight, lam, Q, pot_dh1, pot_dh2):
-    """Add the node load ``[0; weight R^T a_g]`` to ``lam`` and the grid-motion term to Q[0:2]."""
+def _node_gravity(fp, s, N, n, g, grav, weight, lam, Q, pot):
+    """Add the node load ``[0; weight R^T a_g]`` to ``lam`` and the grid-motion terms
+    ``pot (a_g . r) dh/dD_j`` to the D rows of Q (``pot``: Simpson weight times mass per length)."""
     for a in range(3):
         lam[3 + a] += weight * (g[0, a] * grav[0] + g[1, a] * grav[1] + g[2, a] * grav[2])
-    pot = grav[0] * g[0, 3] + grav[1] * g[1, 3] + grav[2] * g[2, 3]
-    Q[0] += pot * pot_dh1
-    Q[1] += pot * pot_dh2
+    ag = grav[0] * g[0, 3] + grav[1] * g[1, 3] + grav[2] * g[2, 3]
+    for j in range(n):
+        Q[j] += ag * pot * length_rate(fp, s, j) / N
 
 
 @njit
-def _backward_section(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0, frames, f0,
-                      lam, Q, mu_line, grav, tmp):
-    """Transposed Jacobian recursion over one section (module docstring).
+def _backward_section(q, ip, fp, s, traj, s0, frames, f0, lam, Q, mu_line, grav, tmp):
+    """Transposed Jacobian recursion over exterior section s (module docstring).
 
     ``lam`` enters as the wrench at the section's last node (its own node load not yet added)
     and leaves as the wrench at node 0, node load included. ``mu_line`` is the mass per length
     (0 skips gravity); ``tmp`` is a (8, 6) scratch array.
     """
+    n = ip[IP_NT]
+    block = ip[IP_SB0 + s]
     off = ip[IP_OFF + block]
-    m = ip[IP_M + BLOCK_SECTION[block]]
-    h = (b0 - a0) / N
-    dh1 = (db1 - da1) / N
-    dh2 = (db2 - da2) / N
+    m = ip[IP_M + s]
+    N = ip[IP_N + s]
+    xa, xb = section_span(q, ip, fp, s)
+    h = (xb - xa) / N
     c = SQRT3 * h * h / 12.0
     mu = tmp[0]
     nu = tmp[1]
@@ -176,9 +188,10 @@ def _backward_section(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0,
     u = tmp[4]
     w = tmp[5]
     lead = tmp[6]
+    p = s - n
     if mu_line != 0.0:
-        s = simpson_weight(N, N) * mu_line
-        _node_gravity(frames[f0 + N], grav, s * h, lam, Q, s * dh1, s * dh2)
+        sw = simpson_weight(N, N) * mu_line
+        _node_gravity(fp, s, N, n, frames[f0 + N], grav, sw * h, lam, Q, sw)
     for k in range(N - 1, -1, -1):
         row = traj[s0 + k]
         Rs = row[TR_R:TR_R + 9].reshape((3, 3))
@@ -201,15 +214,15 @@ def _backward_section(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0,
             nu[r] = mu[r]
             u[r] = mu[r]
         coefs = (a1, a2, a3, a4)
-        for p in range(4):
+        for pw in range(4):
             ad_transpose(om, u, w)
             for r in range(6):
                 u[r] = w[r]
-                nu[r] += coefs[p] * w[r]
-        xa = row[TR_XA:TR_XA + 6]
-        xb = row[TR_XB:TR_XB + 6]
-        ad_transpose(xa, nu, rho_a)
-        ad_transpose(xb, nu, rho_b)
+                nu[r] += coefs[pw] * w[r]
+        xa_ = row[TR_XA:TR_XA + 6]
+        xb_ = row[TR_XB:TR_XB + 6]
+        ad_transpose(xa_, nu, rho_a)
+        ad_transpose(xb_, nu, rho_b)
         # Q += dOm^T nu: block columns (mode a, function i) ...
         for a in range(3):
             for i in range(m):
@@ -217,16 +230,10 @@ def _backward_section(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0,
                 vb = row[TR_VA + TR_MMAX + i]
                 Q[off + a * m + i] += 0.5 * h * (va + vb) * nu[a] + c * (vb * rho_a[a] - va * rho_b[a])
         # ... and the D columns: lead dh/dD + moving Gauss points xi'(x_i) dx_i/dD
-        ad_into(xa, xb, lead)
+        ad_into(xa_, xb_, lead)
         ln = 0.0 * nu[0]
         for r in range(6):
-            ln += (0.5 * (xa[r] + xb[r]) + (SQRT3 * h / 6.0) * lead[r]) * nu[r]
-        fa = (k + GAUSS[0]) / N
-        fb = (k + GAUSS[1]) / N
-        ca1 = da1 + fa * (db1 - da1)
-        ca2 = da2 + fa * (db2 - da2)
-        cb1 = da1 + fb * (db1 - da1)
-        cb2 = da2 + fb * (db2 - da2)
+            ln += (0.5 * (xa_[r] + xb_[r]) + (SQRT3 * h / 6.0) * lead[r]) * nu[r]
         sa = 0.0 * nu[0]
         sb = 0.0 * nu[0]
         for a in range(3):
@@ -234,13 +241,16 @@ def _backward_section(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0,
             dxb = row[TR_DXB + a]
             sa += dxa * (0.5 * h * nu[a] - c * rho_b[a])
             sb += dxb * (0.5 * h * nu[a] + c * rho_a[a])
-        Q[0] += ln * dh1 + sa * ca1 + sb * cb1
-        Q[1] += ln * dh2 + sa * ca2 + sb * cb2
+        fa = (k + GAUSS[0]) / N
+        fb = (k + GAUSS[1]) / N
+        for j in range(n):
+            Q[j] += (ln * length_rate(fp, s, j) / N + sa * point_rate(fp, s, fa, p, j)
+                     + sb * point_rate(fp, s, fb, p, j))
         for r in range(6):
             lam[r] = mu[r]
         if mu_line != 0.0:
-            s = simpson_weight(k, N) * mu_line
-            _node_gravity(frames[f0 + k], grav, s * h, lam, Q, s * dh1, s * dh2)
+            sw = simpson_weight(k, N) * mu_line
+            _node_gravity(fp, s, N, n, frames[f0 + k], grav, sw * h, lam, Q, sw)
 
 
 @njit(inline="always")
@@ -261,71 +271,60 @@ def ad_transpose(x, y, out):
 
 
 @njit
-def generalised_force(q, ip, fp, W_tip, grav, frames, traj, theta_b4, t3_b4, Q, work, tmp, dth):
-    """``Q = J_tip^T W_tip + Q_gravity`` (seed eq. 14) by the backward sweep; ``Q`` is overwritten.
-
-    ``W_tip`` is the tip wrench ``[m; f]`` in the tip frame; ``grav`` the gravity acceleration in
-    the spatial frame (zero skips it). ``frames``/``traj``/``theta_b4``/``t3_b4`` come from
-    :func:`forward_kinematics` at the same ``q``. ``tmp`` is a (9, 6) and ``dth`` an nq scratch.
-    """
-    nq = q.shape[0]
-    D1 = q[0]
-    D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
-    N3 = ip[IP_N + 2]
-    N4 = ip[IP_N + 3]
-    z = 0.0 * q[0]
-    for i in range(nq):
-        Q[i] = 0.0
-    has_g = grav[0] != 0.0 or grav[1] != 0.0 or grav[2] != 0.0
-    if has_g:
-        # straight parts in the guide: potential mu g_x D^2 / 2 per tube
-        Q[0] -= fp[FP_MU1] * grav[0] * D1
-        Q[1] -= fp[FP_MU2] * grav[0] * D2
-    lam = tmp[8]
-    for r in range(6):
-        lam[r] = W_tip[r]
-    b4 = L1 + D2 - D1
-    mu4 = fp[FP_MU2] if has_g else 0.0
-    _backward_section(q, ip, fp, B24, N4, b4, -1.0, 1.0, L2 + z, 0.0, 0.0, traj, N3, frames, N3 + 1,
-                      lam, Q, mu4, grav, tmp)
-    # J2b4 = Ad_{g_x(-theta)} J13(L1) + e1 [dtheta(b4) + theta3'(b4)(dD2 - dD1)]  (docs/model.md §4.2 item 7)
-    theta_base(q, ip, fp, dth, work)
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    mt = block_basis(ip, fp, BT3, b4, val, der, der2, anti)
-    ot3 = ip[IP_OFF + BT3]
-    for i in range(nq):
-        Q[i] += lam[0] * dth[i]
-    for i in range(mt):
-        Q[ot3 + i] += lam[0] * anti[i]
-    Q[0] -= lam[0] * t3_b4
-    Q[1] += lam[0] * t3_b4
-    ct = np.cos(theta_b4)
-    st = np.sin(theta_b4)
-    for base in (0, 3):  # rotate the wrench into tube 1's frame: R_x(theta)
-        y = lam[base + 1]
-        zz = lam[base + 2]
-        lam[base + 1] = ct * y - st * zz
-        lam[base + 2] = st * y + ct * zz
-    mu3 = (fp[FP_MU1] + fp[FP_MU2]) if has_g else 0.0
-    _backward_section(q, ip, fp, B13, N3, D1, 1.0, 0.0, L1 + z, 0.0, 0.0, traj, 0, frames, 0,
-                      lam, Q, mu3, grav, tmp)
-    # Jo = e1 [da1 + It12(0, D1) dq12 + k12x(D1) dD1]  (docs/model.md §4.2 item 3)
-    _, k12 = orifice_roll(q, ip, fp, work)
-    m12 = block_basis(ip, fp, B12, D1, val, der, der2, anti)
-    o12 = ip[IP_OFF + B12]
-    for i in range(m12):
-        Q[o12 + i] += lam[0] * anti[i]
-    block_basis(ip, fp, B12, 0.0 * D1, val, der, der2, anti)
-    for i in range(m12):
-        Q[o12 + i] -= lam[0] * anti[i]
-    Q[2] += lam[0]
-    Q[0] += lam[0] * k12
+def _add_angle_force(q, ip, fp, e, lam0, Q, dth, work):
+    """``Q += lam0 d(angle e)/dq``: the roll of a frame about its x axis does work against the moment."""
+    angle_gradient(q, ip, fp, e, dth, work)
+    for i in range(q.shape[0]):
+        Q[i] += lam0 * dth[i]
 
 
 @njit
-def tip_jacobian(q, ip, fp, frames, traj, theta_b4, t3_b4, J, work, tmp, dth):
+def generalised_force(q, ip, fp, W_tip, grav, frames, traj, Q, work, tmp, dth):
+    """``Q = J_tip^T W_tip + Q_gravity`` (seed eq. 14) by the backward sweep; ``Q`` is overwritten.
+
+    ``W_tip`` is the tip wrench ``[m; f]`` in the tip frame; ``grav`` the gravity acceleration in
+    the spatial frame (zero skips it). ``frames``/``traj`` come from :func:`forward_kinematics` at
+    the same ``q``. ``tmp`` is a (9, 6) and ``dth`` an nq scratch.
+    """
+    n = ip[IP_NT]
+    nq = q.shape[0]
+    for i in range(nq):
+        Q[i] = 0.0
+    has_g = grav[0] != 0.0 or grav[1] != 0.0 or grav[2] != 0.0
+    if has_g:  # straight parts in the guide: potential mu g_x D^2 / 2 per tube
+        for j in range(n):
+            Q[j] -= tube_constant(fp, j, FP_MU) * grav[0] * q[j]
+    lam = tmp[8]
+    for r in range(6):
+        lam[r] = W_tip[r]
+    f0 = frames.shape[0]
+    s0 = traj.shape[0]
+    mu_line = 0.0
+    for p in range(n - 1, -1, -1):
+        s = n + p
+        N = ip[IP_N + s]
+        f0 -= N + 1
+        s0 -= N
+        if has_g:
+            mu_line += tube_constant(fp, p, FP_MU)
+        _backward_section(q, ip, fp, s, traj, s0, frames, f0, lam, Q, mu_line, grav, tmp)
+        if p == 0:  # Jo = e1 droll/dq  (docs/model.md §4.2 item 3)
+            _add_angle_force(q, ip, fp, 0, lam[0], Q, dth, work)
+        else:  # Ad_{g_x(-I)} J + e1 dI/dq at the end of tube p - 1  (docs/model.md §4.2 item 7)
+            e = ip[IP_EXI + p - 1]
+            _add_angle_force(q, ip, fp, e, lam[0], Q, dth, work)
+            theta = angle_value(q, ip, fp, e, work)
+            ct = np.cos(theta)
+            st = np.sin(theta)
+            for base in (0, 3):  # the wrench in tube p - 1's frame: R_x(theta)
+                y = lam[base + 1]
+                zz = lam[base + 2]
+                lam[base + 1] = ct * y - st * zz
+                lam[base + 2] = st * y + ct * zz
+
+
+@njit
+def tip_jacobian(q, ip, fp, frames, traj, J, work, tmp, dth):
     """Body Jacobian of the tip material frame (6 x nq), row i = ``Q`` of the unit tip wrench e_i.
 
     ``tmp`` is a (11, 6) scratch (rows 9, 10: the unit wrench and a zero gravity), ``dth`` nq.
@@ -336,4 +335,4 @@ def tip_jacobian(q, ip, fp, frames, traj, theta_b4, t3_b4, J, work, tmp, dth):
     for i in range(6):
         W[:] = 0.0
         W[i] = 1.0
-        generalised_force(q, ip, fp, W, grav, frames, traj, theta_b4, t3_b4, J[i], work, tmp, dth)
+        generalised_force(q, ip, fp, W, grav, frames, traj, J[i], work, tmp, dth)

@@ -1,8 +1,8 @@
 """The static residual ``R(q) = K(q) - Q_e(q)`` (seed eqs. 13-14) and its exact Jacobian.
 
-``R`` has n + 4 rows: D1, D2, a1, a2, then the shape rows. At equilibrium the shape rows vanish
-and the first four give the base loads (docs/model.md §5.5): ``tau_D1 = -R[0]``, ``tau_D2 = -R[1]``,
-``tau_a1 = R[2]``, ``tau_a2 = R[3]``.
+``R`` has n + 2N rows: D1..DN, a1..aN, then the shape rows. At equilibrium the shape rows vanish
+and the first 2N give the base loads (docs/model.md §5.5): ``tau_Dj = -R[j - 1]``,
+``tau_aj = R[N + j - 1]``.
 
 ``Q_e = J_tip^T [0; F_body] + Q_gravity`` where ``F_body`` is the tip force in the tip frame: the
 given force for ``frame="local"`` (a follower load, the seed's), ``R_tip^T f`` for
@@ -28,13 +28,13 @@ from ..model.robot import Robot
 from ._jit import njit
 from .elastic import elastic_force
 from .kinematics import forward_kinematics, generalised_force, tip_jacobian, trajectory_width
-from .layout import WORK_WIDTH, ModelArrays, model_arrays
+from .layout import IP_NT, WORK_WIDTH, ModelArrays, model_arrays
 from .tangent import jacobian_workspace, residual_jacobian
 
 JACOBIAN_METHODS = ("analytic", "complex_step")
 _CS_STEP = 1e-30
 TRAJ_WIDTH = trajectory_width()
-WS_ROWS = 22  # work (4), work2 (4), dth, Q, W, tmp (11)
+WS_ROWS = 24  # work (4), work2 (4), dth, Q, W, tmp (11), th0, stq
 
 
 def residual_workspace(nq: int, dtype=float) -> np.ndarray:
@@ -44,7 +44,7 @@ def residual_workspace(nq: int, dtype=float) -> np.ndarray:
 
 @njit
 def evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws):
-    """Fill ``R`` (n + 4) and the node ``frames``; return ``(E, theta_b4, theta3'(b4))``.
+    """Fill ``R`` (nq) and the node ``frames``; return the elastic energy E.
 
     ``traj`` is the per-step record of :func:`~ctr_fmu._kernels.kinematics.forward_kinematics`, ``ws`` a
     :func:`residual_workspace` of q's dtype.
@@ -54,8 +54,8 @@ def evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, w
     dth = ws[8]
     Q = ws[9]
     W = ws[10]
-    E = elastic_force(q, ip, fp, variant_energy, R, work, ws[4:8], dth)
-    theta_b4, t3_b4 = forward_kinematics(q, ip, fp, frames, traj, work, dth)
+    E = elastic_force(q, ip, fp, variant_energy, R, work, ws[4:8], dth, ws[22], ws[23])
+    forward_kinematics(q, ip, fp, frames, traj, work)
     nf = frames.shape[0]
     for a in range(3):
         W[a] = 0.0
@@ -63,10 +63,10 @@ def evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, w
             W[3 + a] = frames[nf - 1, 0, a] * force[0] + frames[nf - 1, 1, a] * force[1] + frames[nf - 1, 2, a] * force[2]
         else:
             W[3 + a] = force[a]
-    generalised_force(q, ip, fp, W, grav, frames, traj, theta_b4, t3_b4, Q, work, ws[11:WS_ROWS], dth)
+    generalised_force(q, ip, fp, W, grav, frames, traj, Q, work, ws[11:22], dth)
     for i in range(nq):
         R[i] -= Q[i]
-    return E, theta_b4, t3_b4
+    return E
 
 
 @njit
@@ -74,8 +74,8 @@ def evaluate_tip_jacobian(q, ip, fp, frames, traj, J, ws):
     """Node frames and the 6 x nq tip body Jacobian at ``q``."""
     work = ws[0:4]
     dth = ws[8]
-    theta_b4, t3_b4 = forward_kinematics(q, ip, fp, frames, traj, work, dth)
-    tip_jacobian(q, ip, fp, frames, traj, theta_b4, t3_b4, J, work, ws[11:WS_ROWS], dth)
+    forward_kinematics(q, ip, fp, frames, traj, work)
+    tip_jacobian(q, ip, fp, frames, traj, J, work, ws[11:22], dth)
 
 
 @njit
@@ -85,7 +85,7 @@ def jacobian_columns(q, force, spatial, grav, variant_energy, ip, fp, cols, jac,
     qc = q.astype(np.complex128)
     Rc = np.zeros(nq, dtype=np.complex128)
     fc = np.zeros((n_frames, 4, 4), dtype=np.complex128)
-    tc = np.zeros((n_frames - 2, TRAJ_WIDTH), dtype=np.complex128)
+    tc = np.zeros((n_frames - ip[IP_NT], TRAJ_WIDTH), dtype=np.complex128)
     for k in range(cols.shape[0]):
         j = cols[k]
         qc[j] = q[j] + 1j * _CS_STEP
@@ -122,15 +122,15 @@ class StaticModel:
         self.variant = variant
         self.gravity = np.zeros(3) if gravity is None else check_vector("gravity", gravity, 3)
         nq = self.arrays.nq
-        n_frames = robot.discretisation.steps[2] + robot.discretisation.steps[3] + 2
+        n_frames = self.arrays.n_frames
         self._R = np.zeros(nq)
         self._J = np.zeros((6, nq))
         self._frames = np.zeros((n_frames, 4, 4))
-        self._traj = np.zeros((n_frames - 2, TRAJ_WIDTH))
+        self._traj = np.zeros((n_frames - self.arrays.n_tubes, TRAJ_WIDTH))
         self._ws = residual_workspace(nq)
         self._jac = np.zeros((nq, nq))
         self._jac_ws = jacobian_workspace(nq, n_frames, WORK_WIDTH)
-        self.shape_cols = np.arange(4, nq, dtype=np.int64)
+        self.shape_cols = np.arange(self.arrays.n_act, nq, dtype=np.int64)
         self.all_cols = np.arange(nq, dtype=np.int64)
 
     @property
@@ -141,7 +141,7 @@ class StaticModel:
         """Residual and kinematics at ``q`` for tip force ``load_scale * force`` (N, in
         ``self.frame``) and gravity ``load_scale * self.gravity``."""
         a = self.arrays
-        E, _, _ = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
+        E = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
                            a.ip, a.fp, self._R, self._frames, self._traj, self._ws)
         R = self._R.copy()
         evaluate_tip_jacobian(q, a.ip, a.fp, self._frames, self._traj, self._J, self._ws)
@@ -157,11 +157,12 @@ class StaticModel:
     def jacobian(self, q: np.ndarray, force: np.ndarray, cols=None, load_scale: float = 1.0,
                  method: str = "analytic") -> np.ndarray:
         """``dR/dq[:, cols]`` (default: all columns), exact to round-off; ``method`` is "analytic"
-        (all columns in one pass) or "complex_step" (one complex residual per column, the oracle)."""
+        (all columns in one pass) or "complex_step" (one complex residual per column, the oracle).
+        The analytic Jacobian covers two tubes; for N != 2 tubes both methods are the complex step."""
         if method not in JACOBIAN_METHODS:
             raise InvalidInputError("method", method, f"one of {JACOBIAN_METHODS}")
         a = self.arrays
-        if method == "analytic":
+        if method == "analytic" and self.arrays.n_tubes == 2:
             residual_jacobian(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
                               a.ip, a.fp, self._frames, self._traj, self._jac, *self._jac_ws)
             if np.isfinite(self._jac).all():

@@ -1,4 +1,5 @@
-"""Strain fields of the sections and the relative twist angle (seed eqs. 6-9; docs/model.md §2.3-3).
+"""Strain fields of the sections and the relative twist angles (seed eqs. 6-9; docs/model.md §2.3-3,
+docs/ntubes.md §5).
 
 All functions are compiled kernels over the flat layout of :mod:`ctr_fmu._kernels.layout` and accept
 real or complex ``q`` (complex-step differentiation).
@@ -8,7 +9,22 @@ import numpy as np
 
 from ._jit import njit
 from .bases import basis_eval
-from .layout import B12, B21, BLOCK_SECTION, BT2, BT3, FP_C, FP_S, IP_KIND, IP_M, IP_OFF
+from .layout import (
+    FP_C,
+    FP_EXA,
+    FP_S,
+    IP_BSEC,
+    IP_EX,
+    IP_KIND,
+    IP_M,
+    IP_NT,
+    IP_OFF,
+    IP_TERM_FP,
+    IP_TERM_IP,
+    MAX_TUBES,
+    TERM_STRIDE,
+    affine_value,
+)
 
 GAUSS = (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0)
 
@@ -16,7 +32,7 @@ GAUSS = (0.5 - np.sqrt(3.0) / 6.0, 0.5 + np.sqrt(3.0) / 6.0)
 @njit(inline="always")
 def block_basis(ip, fp, b, X, val, der, der2, anti):
     """Evaluate block ``b``'s basis at ``X``; return the number of functions per mode."""
-    m = ip[IP_M + BLOCK_SECTION[b]]
+    m = ip[IP_M + ip[IP_BSEC + b]]
     basis_eval(ip[IP_KIND], X, fp[FP_C + b], fp[FP_S + b], m, val, der, der2, anti)
     return m
 
@@ -32,70 +48,47 @@ def mode_value(q, ip, b, mode, m, vec):
 
 
 @njit
-def theta_base(q, ip, fp, dth, work):
-    """Relative twist of tube 2 in S3 minus its qt3 antiderivative at X2.
-
-    ``theta(X2) = theta_base + Phi_t3(X2) . qt3`` with (docs/model.md §3)
-    ``theta_base = a2 - a1 + psi21(dD) + int_dD^D2 theta2' - Phi_t3(D2) . qt3``.
-    Fills ``dth`` with d(theta_base)/dq at fixed X2 (the row vector dtheta of docs/model.md §4.2, minus its
-    X2-dependent qt3 part). ``work`` is a (4, m_max) scratch array.
-    """
-    D1 = q[0]
-    D2 = q[1]
-    dD = D2 - D1
+def angle_value(q, ip, fp, e, work):
+    """Value of angle ``e`` of the angle table (docs/ntubes.md §5.2):
+    ``sum_j c_j aj + sum sign Psi_block(X) . q_block``, each X affine in D."""
+    n = ip[IP_NT]
     val, der, der2, anti = work[0], work[1], work[2], work[3]
-    for i in range(dth.shape[0]):
-        dth[i] = 0.0
-    dth[2] = -1.0
-    dth[3] = 1.0
-    theta = q[3] - q[2]
-    # psi21(dD) = int_0^dD k21x
-    m = block_basis(ip, fp, B21, dD, val, der, der2, anti)
-    off = ip[IP_OFF + B21]
-    k21_dd = mode_value(q, ip, B21, 0, m, val)
-    theta += mode_value(q, ip, B21, 0, m, anti)
-    for i in range(m):
-        dth[off + i] += anti[i]
-    block_basis(ip, fp, B21, 0.0 * dD, val, der, der2, anti)
-    theta -= mode_value(q, ip, B21, 0, m, anti)
-    for i in range(m):
-        dth[off + i] -= anti[i]
-    dth[0] -= k21_dd
-    dth[1] += k21_dd
-    # int_dD^D2 theta2'
-    m = block_basis(ip, fp, BT2, D2, val, der, der2, anti)
-    off = ip[IP_OFF + BT2]
-    t2_d2 = mode_value(q, ip, BT2, 0, m, val)
-    theta += mode_value(q, ip, BT2, 0, m, anti)
-    for i in range(m):
-        dth[off + i] += anti[i]
-    dth[1] += t2_d2
-    m = block_basis(ip, fp, BT2, dD, val, der, der2, anti)
-    t2_dd = mode_value(q, ip, BT2, 0, m, val)
-    theta -= mode_value(q, ip, BT2, 0, m, anti)
-    for i in range(m):
-        dth[off + i] -= anti[i]
-    dth[0] += t2_dd
-    dth[1] -= t2_dd
-    # - Phi_t3(D2) . qt3
-    m = block_basis(ip, fp, BT3, D2, val, der, der2, anti)
-    off = ip[IP_OFF + BT3]
-    t3_d2 = mode_value(q, ip, BT3, 0, m, val)
-    theta -= mode_value(q, ip, BT3, 0, m, anti)
-    for i in range(m):
-        dth[off + i] -= anti[i]
-    dth[1] -= t3_d2
-    return theta
+    v = 0.0 * q[0]
+    for j in range(n):
+        v += fp[FP_EXA + MAX_TUBES * e + j] * q[n + j]
+    t0 = ip[IP_EX + 2 * e]
+    for t in range(t0, t0 + ip[IP_EX + 2 * e + 1]):
+        b = ip[ip[IP_TERM_IP] + t]
+        at = ip[IP_TERM_FP] + TERM_STRIDE * t
+        m = block_basis(ip, fp, b, affine_value(fp, at + 1, q, n), val, der, der2, anti)
+        v += fp[at] * mode_value(q, ip, b, 0, m, anti)
+    return v
 
 
 @njit
-def orifice_roll(q, ip, fp, work):
-    """Roll of the backbone at the orifice, ``a1 + psi12(D1)``, and ``k12x(D1)`` (docs/model.md §3, §4.2)."""
-    D1 = q[0]
+def angle_gradient(q, ip, fp, e, grad, work):
+    """Value of angle ``e`` and its gradient over q in ``grad`` (overwritten): ``sign anti_i`` on the
+    block's columns, ``sign (phi(X) . q_block) dX/dD_j`` on the D columns (the point moves with D)."""
+    n = ip[IP_NT]
     val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = block_basis(ip, fp, B12, D1, val, der, der2, anti)
-    k12 = mode_value(q, ip, B12, 0, m, val)
-    roll = q[2] + mode_value(q, ip, B12, 0, m, anti)
-    block_basis(ip, fp, B12, 0.0 * D1, val, der, der2, anti)
-    roll -= mode_value(q, ip, B12, 0, m, anti)
-    return roll, k12
+    for i in range(grad.shape[0]):
+        grad[i] = 0.0
+    v = 0.0 * q[0]
+    for j in range(n):
+        c = fp[FP_EXA + MAX_TUBES * e + j]
+        v += c * q[n + j]
+        grad[n + j] = c
+    t0 = ip[IP_EX + 2 * e]
+    for t in range(t0, t0 + ip[IP_EX + 2 * e + 1]):
+        b = ip[ip[IP_TERM_IP] + t]
+        at = ip[IP_TERM_FP] + TERM_STRIDE * t
+        sign = fp[at]
+        m = block_basis(ip, fp, b, affine_value(fp, at + 1, q, n), val, der, der2, anti)
+        v += sign * mode_value(q, ip, b, 0, m, anti)
+        off = ip[IP_OFF + b]
+        for i in range(m):
+            grad[off + i] += sign * anti[i]
+        k = sign * mode_value(q, ip, b, 0, m, val)
+        for j in range(n):
+            grad[j] += k * fp[at + 2 + j]
+    return v

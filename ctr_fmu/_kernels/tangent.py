@@ -48,9 +48,9 @@ from .kinematics import (
     forward_kinematics,
     simpson_weight,
 )
-from .layout import B12, B13, B24, BLOCK_SECTION, BT3, FP_L1, FP_L2, FP_MU1, FP_MU2, IP_M, IP_N, IP_OFF
+from .layout import B12, B13, B24, BLOCK_SECTION, BT3, FP_L, FP_MU, IP_EXA, IP_EXI, IP_M, IP_N, IP_OFF, tube_constant
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
-from .strain import GAUSS, block_basis, mode_value, theta_base
+from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
 
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
@@ -569,7 +569,7 @@ def _add_interface_hessian(q, ip, fp, scale, M, work):
     ``b4 = L1 + D2 - D1`` (docs/model.md §4.2 item 7)."""
     add_theta_base_hessian(q, ip, fp, scale, M, work)
     val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = block_basis(ip, fp, BT3, fp[FP_L1] + q[1] - q[0], val, der, der2, anti)
+    m = block_basis(ip, fp, BT3, tube_constant(fp, 0, FP_L) + q[1] - q[0], val, der, der2, anti)
     off = ip[IP_OFF + BT3]
     for i in range(m):
         v = scale * val[i]
@@ -592,8 +592,8 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     nq = q.shape[0]
     D1 = q[0]
     D2 = q[1]
-    L1 = fp[FP_L1]
-    L2 = fp[FP_L2]
+    L1 = tube_constant(fp, 0, FP_L)
+    L2 = tube_constant(fp, 1, FP_L)
     N3 = ip[IP_N + 2]
     N4 = ip[IP_N + 3]
     nf = N3 + N4 + 2
@@ -601,7 +601,9 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     w0 = work[0]
     w1 = work[1]
     elastic_jacobian(q, ip, fp, variant_energy, jac, w0, w1, rows[RW_DTH], G, dKl)
-    theta_b4, t3_b4 = forward_kinematics(q, ip, fp, frames, traj, w0, rows[RW_DR])
+    forward_kinematics(q, ip, fp, frames, traj, w0)
+    theta_b4 = angle_value(q, ip, fp, ip[IP_EXI], w0)
+    t3_b4 = mode_value(q, ip, BT3, 0, block_basis(ip, fp, BT3, b4, w0[0], w0[1], w0[2], w0[3]), w0[0])
     # droll/dq (orifice) and dtheta(b4)/dq (S3/S4 interface)
     roll_row = rows[RW_ROLL]
     th_row = rows[RW_THETA]
@@ -617,7 +619,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     for i in range(m12):
         roll_row[o12 + i] -= anti[i]
     roll_row[2] = 1.0
-    theta_base(q, ip, fp, th_row, w1)
+    angle_gradient(q, ip, fp, ip[IP_EXA + 1], th_row, w1)
     mt = block_basis(ip, fp, BT3, b4, val, der, der2, anti)
     ot3 = ip[IP_OFF + BT3]
     for i in range(mt):
@@ -668,7 +670,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
             fb[a] = 0.0  # a spatially fixed force: no follower term
     _point_force_tangent(gt, Jn[nf - 1], Fs, fb, Ls, dLs, dr)
     has_g = grav[0] != 0.0 or grav[1] != 0.0 or grav[2] != 0.0
-    mu4 = fp[FP_MU2] if has_g else 0.0
+    mu4 = tube_constant(fp, 1, FP_MU) if has_g else 0.0
     _section_wrench_tangents(q, ip, fp, B24, N4, b4, -1.0, 1.0, L2, 0.0, 0.0, traj, N3, frames, N3 + 1, Jn, Gs,
                              TGs, Ls, dLs, dmu, dr, jac, mu4, grav, work, v, Hl)
     _body_wrench(frames[N3 + 1], Ls, lam)
@@ -678,7 +680,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
             for j in range(nq):
                 jac[i, j] -= th_row[i] * dmu[0, j]
     _add_interface_hessian(q, ip, fp, -lam[0], jac, w0)
-    mu3 = (fp[FP_MU1] + fp[FP_MU2]) if has_g else 0.0
+    mu3 = (tube_constant(fp, 0, FP_MU) + tube_constant(fp, 1, FP_MU)) if has_g else 0.0
     _section_wrench_tangents(q, ip, fp, B13, N3, D1, 1.0, 0.0, L1, 0.0, 0.0, traj, 0, frames, 0, Jn, Gs,
                              TGs, Ls, dLs, dmu, dr, jac, mu3, grav, work, v, Hl)
     _body_wrench(frames[0], Ls, lam)
@@ -689,5 +691,5 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
                 jac[i, j] -= roll_row[i] * dmu[0, j]
     _add_roll_hessian(q, ip, fp, -lam[0], jac, w0)
     if has_g:  # straight parts in the guide: Q[0:2] -= mu g_x D
-        jac[0, 0] += fp[FP_MU1] * grav[0]
-        jac[1, 1] += fp[FP_MU2] * grav[0]
+        jac[0, 0] += tube_constant(fp, 0, FP_MU) * grav[0]
+        jac[1, 1] += tube_constant(fp, 1, FP_MU) * grav[0]

@@ -55,7 +55,8 @@ def q_b_names(n_tubes: int) -> tuple[str, ...]:
 SECTION_NAMES = section_names(2)
 BASIS_NAMES = ("monomial", "legendre")  # the strain-basis families (docs/model.md §2.4)
 SECTION_LENGTHS = section_expressions(2)  # two tubes: ("D2 - D1", "D1", "L1 - D1", "(L2 - D2) - (L1 - D1)")
-MAX_BASIS_ORDER = 8  # the kernels' workspaces are sized from these two limits (_kernels.layout, kinematics)
+MAX_BASIS_ORDER = 8  # the kernels' workspaces are sized from these three limits (_kernels.layout, kinematics)
+MAX_TUBES = 6  # tubes of a robot (the kernels' section and block tables are sized from it)
 MAX_PRECURVATURE_TERMS = 8  # coefficients of a precurvature polynomial
 MAX_STEPS = 400
 
@@ -261,6 +262,8 @@ def validate_robot(robot: Robot) -> None:
     """Reject non-physical robots with an error naming the field (SI names) and its valid range."""
     if not isinstance(robot.tubes, tuple) or len(robot.tubes) < 2 or not all(isinstance(t, Tube) for t in robot.tubes):
         raise InvalidInputError("tubes", robot.tubes, "a tuple of at least 2 Tubes, outermost first")
+    if len(robot.tubes) > MAX_TUBES:
+        raise InvalidInputError("robot.tubes", f"{len(robot.tubes)} tubes", f"2 to {MAX_TUBES} tubes (MAX_TUBES)")
     if not isinstance(robot.discretisation, Discretisation):
         raise InvalidInputError("discretisation", robot.discretisation, "a Discretisation")
     for j, t in enumerate(robot.tubes):
