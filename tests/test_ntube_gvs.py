@@ -18,7 +18,7 @@ from ctr_fmu._kernels.layout import MAX_TUBES, WORK_WIDTH
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu._kernels.se3 import inverse
 from ctr_fmu.model.grid import minimum_steps
-from ctr_fmu.model.robot import Precurvature, Tube, section_lengths
+from ctr_fmu.model.robot import Discretisation, Precurvature, Tube, section_lengths
 
 Q3 = (0.02, 0.04, 0.08, 0.3, -0.2, 0.5)  # the three-tube robot's nominal insertion, base rotations as in test_ntube_references
 FORCE = (0.2, -0.3, 0.1)
@@ -32,13 +32,13 @@ def three():
 
 
 def four_tube(three):
-    """The three-tube robot inside a fourth, outermost tube (80 mm, r 1.60/1.80 mm... outer radius
-    2.0 mm, precurvature 3 1/m in another plane); nominal insertion D = (10, 20, 40, 80) mm."""
+    """The three-tube robot inside a fourth, outermost tube (80 mm, radii 1.8 and 2.0 mm, precurvature
+    3 1/m in another plane); nominal insertion D = (10, 20, 40, 80) mm."""
     sheath = Tube(name="sheath", length=0.08, inner_radius=1.8e-3, outer_radius=2.0e-3, youngs_modulus=58e9,
                   shear_modulus=21.5e9, density=6450.0,
                   precurvature=Precurvature(coefficients=(3.0,), straight_length=0.0, plane_angle=0.7))
-    robot = replace(three, tubes=(sheath,) + three.tubes)
-    return robot.with_discretisation(basis_order=3, nominal_d=(0.01, 0.02, 0.04, 0.08))
+    disc = Discretisation(basis="monomial", basis_order=(3,) * 8, nominal_d=(0.01, 0.02, 0.04, 0.08))
+    return replace(three, tubes=(sheath,) + three.tubes, discretisation=disc)
 
 
 def random_robot(base, rng):
@@ -145,7 +145,7 @@ def test_tip_force_enters_as_the_transposed_tip_jacobian(case):
         ev = m.evaluate(q, F)
         Qe = m.residual(q, np.zeros(3)) - ev.R
         f_body = F if frame == "local" else ev.g_tip[:3, :3].T @ F
-        assert np.abs(Qe - ev.J_tip[3:].T @ f_body).max() < 1e-12 * np.abs(Qe).max()
+        assert np.abs(Qe - ev.J_tip[3:].T @ f_body).max() < 1e-10 * np.abs(Qe).max()  # R(q, 0) - R(q, F) cancels K
 
 
 def _gravity_potential(model, q):

@@ -129,7 +129,7 @@ class StaticModel:
         self._traj = np.zeros((n_frames - self.arrays.n_tubes, TRAJ_WIDTH))
         self._ws = residual_workspace(nq)
         self._jac = np.zeros((nq, nq))
-        self._jac_ws = jacobian_workspace(nq, n_frames, WORK_WIDTH)
+        self._jac_ws = jacobian_workspace(nq, n_frames, self.arrays.n_tubes, WORK_WIDTH)
         self.shape_cols = np.arange(self.arrays.n_act, nq, dtype=np.int64)
         self.all_cols = np.arange(nq, dtype=np.int64)
 
@@ -157,12 +157,11 @@ class StaticModel:
     def jacobian(self, q: np.ndarray, force: np.ndarray, cols=None, load_scale: float = 1.0,
                  method: str = "analytic") -> np.ndarray:
         """``dR/dq[:, cols]`` (default: all columns), exact to round-off; ``method`` is "analytic"
-        (all columns in one pass) or "complex_step" (one complex residual per column, the oracle).
-        The analytic Jacobian covers two tubes; for N != 2 tubes both methods are the complex step."""
+        (all columns in one pass) or "complex_step" (one complex residual per column, the oracle)."""
         if method not in JACOBIAN_METHODS:
             raise InvalidInputError("method", method, f"one of {JACOBIAN_METHODS}")
         a = self.arrays
-        if method == "analytic" and self.arrays.n_tubes == 2:
+        if method == "analytic":
             residual_jacobian(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
                               a.ip, a.fp, self._frames, self._traj, self._jac, *self._jac_ws)
             if np.isfinite(self._jac).all():

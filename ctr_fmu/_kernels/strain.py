@@ -92,3 +92,29 @@ def angle_gradient(q, ip, fp, e, grad, work):
         for j in range(n):
             grad[j] += k * fp[at + 2 + j]
     return v
+
+
+@njit
+def angle_hessian(q, ip, fp, e, scale, M, work):
+    """``M += scale d^2(angle e)/dq^2``: per term ``sign Psi(X) . q_block`` with ``X = c0 + sum_j c_j Dj``,
+    ``sign phi_i(X) c_j`` in the (block, D_j) entries and ``sign (phi'(X) . q_block) c_j c_k`` in the
+    (D_j, D_k) ones (the a and block-block entries vanish)."""
+    n = ip[IP_NT]
+    val, der, der2, anti = work[0], work[1], work[2], work[3]
+    t0 = ip[IP_EX + 2 * e]
+    for t in range(t0, t0 + ip[IP_EX + 2 * e + 1]):
+        b = ip[ip[IP_TERM_IP] + t]
+        at = ip[IP_TERM_FP] + TERM_STRIDE * t
+        sign = scale * fp[at]
+        m = block_basis(ip, fp, b, affine_value(fp, at + 1, q, n), val, der, der2, anti)
+        off = ip[IP_OFF + b]
+        dd = sign * mode_value(q, ip, b, 0, m, der)
+        for j in range(n):
+            cj = fp[at + 2 + j]
+            if cj != 0.0:
+                for i in range(m):
+                    v = sign * val[i] * cj
+                    M[off + i, j] += v
+                    M[j, off + i] += v
+                for k in range(n):
+                    M[j, k] += dd * cj * fp[at + 2 + k]

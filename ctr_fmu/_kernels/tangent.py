@@ -6,11 +6,12 @@ Forward sweep: the body Jacobians of every grid node, by the grid recursion of d
 
     J_{k+1} = Ad_{exp(-Om_k)} [J_k + T(Om_k) G_k],        G_k = dOm_k/dq,
 
-started from ``J_0 = e1 droll/dq`` (the orifice frame) in S3 and from
-``Ad_{g_x(-theta)} J_{N3} + e1 dtheta(b4)/dq`` in S4 (docs/model.md §4.2 item 3 and item 7). ``G_k`` has columns
-D1, D2 and the section's own block only.
+started from ``J_0 = e1 droll/dq`` (the orifice frame) in the first exterior section and, at the
+end of each tube p but the innermost, from ``Ad_{g_x(-I_p)} J + e1 dI_p/dq`` (docs/model.md §4.2
+items 3 and 7, docs/ntubes.md §5.4; ``I_p`` the interface angle of the angle table). ``G_k`` has
+columns D1..DN and the section's own block only.
 
-Backward sweep: the generalised force is ``Q = sum_k G_k^T T_k^T mu_k + e1.Lambda(b4) dtheta(b4)/dq
+Backward sweep: the generalised force is ``Q = sum_k G_k^T T_k^T mu_k + sum_p e1.Lambda(I_p) dI_p/dq
 + e1.Lambda_0 droll/dq`` (+ the gravity grid terms), with ``mu_k`` the wrench beyond node k in
 node k's frame. With ``Lambda^s`` the same wrench in the spatial frame (the sum of the node loads
 ``[r_n x F_n; F_n]`` and of the tip wrench beyond node k), ``mu_k = Ad_{g_k}^T Lambda^s`` and
@@ -21,19 +22,20 @@ node k's frame. With ``Lambda^s`` the same wrench in the spatial frame (the sum 
 so that
 
     dQ = sum_k [ (T_k G_k)^T d mu_k + G_k^T (d(T^T mu_k)/dOm) G_k + d^2(Om_k . nu_k)/dq^2 ]
-         + dtheta(b4)/dq (x) d(e1.Lambda(b4)) + e1.Lambda(b4) d^2 theta(b4)/dq^2 + (same at the orifice),
+         + sum_p [dI_p/dq (x) d(e1.Lambda(I_p)) + e1.Lambda(I_p) d^2 I_p/dq^2] + (same at the orifice),
 
 with ``nu_k = T_k^T mu_k``. The second derivative of the Zanna-Magnus increment
 ``Om = (h/2)(xa + xb) + (sqrt3 h^2/12) ad_xa xb`` (h and the Gauss points move with D) is local
 to the step: its (D, D), (D, block) and (block, block) entries are written out in
 :func:`_increment_hessian`. Every formula is the derivative of the discrete model, exact to
-round-off.
+round-off. The angles' second derivatives come from the angle table
+(:func:`~ctr_fmu._kernels.strain.angle_hessian`).
 """
 
 import numpy as np
 
 from ._jit import njit
-from .elastic_tangent import N_GRAD, NL_ELASTIC, add_theta_base_hessian, elastic_jacobian
+from .elastic_tangent import N_GRAD, NL_ELASTIC, elastic_jacobian
 from .kinematics import (
     TR_DXA,
     TR_DXB,
@@ -48,35 +50,51 @@ from .kinematics import (
     forward_kinematics,
     simpson_weight,
 )
-from .layout import B12, B13, B24, BLOCK_SECTION, BT3, FP_L, FP_MU, IP_EXA, IP_EXI, IP_M, IP_N, IP_OFF, tube_constant
+from .layout import (
+    FP_MU,
+    IP_EXI,
+    IP_M,
+    IP_N,
+    IP_NT,
+    IP_OFF,
+    IP_SB0,
+    MAX_TUBES,
+    length_rate,
+    point_rate,
+    section_span,
+    tube_constant,
+)
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
-from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
+from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
 
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
-NL_MAX = 2 + 3 * TR_MMAX  # local columns of a step: D1, D2, one block of 3 modes
+NL_MAX = MAX_TUBES + 3 * TR_MMAX  # local columns of a step: D1..DN, one block of 3 modes
 # rows of the ``rows`` workspace
-RW_THETA, RW_ROLL, RW_DTH, RW_LS, RW_MU, RW_DR = 0, 1, 2, 3, 9, 15
-N_ROWS = 18
+RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
+N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
+V_ROWS = 28  # rows of the small vector scratch ``v``
 
 
-def jacobian_workspace(nq: int, n_frames: int, mmax: int):
-    """Preallocated arrays for :func:`residual_jacobian` (a robot with nq coordinates)."""
-    n_steps = n_frames - 2
+def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
+    """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
+    n_steps = n_frames - n_tubes
     return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_MAX)), np.zeros((N_ROWS, nq)),
-            np.zeros((N_GRAD, nq)), np.zeros((2, 4, mmax)), np.zeros((26, 6)),
-            np.zeros((3, NL_MAX, NL_MAX)), np.zeros((NL_ELASTIC, NL_ELASTIC)))
+            np.zeros((N_GRAD, NL_ELASTIC)), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
+            np.zeros((3, NL_MAX, NL_MAX)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
+            np.zeros((2, MAX_TUBES)))
 
 
 @njit(inline="always")
-def _glob(l, off):
-    """Global column of local column l of a step (0: D1, 1: D2, 2 + t: the block's t-th)."""
-    return l if l < 2 else off + l - 2
+def _glob(l, off, n):
+    """Global column of local column l of a step (0..n-1: D1..DN, n + t: the block's t-th)."""
+    return l if l < n else off + l - n
 
 
 @njit
-def _step_operator(row, h, dh1, dh2, ca1, ca2, cb1, cb2, m, G, v):
-    """``G = dOm/dq`` of one Zanna-Magnus step on its local columns (module docstring)."""
+def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
+    """``G = dOm/dq`` of one Zanna-Magnus step of exterior section s (backbone p) on its local
+    columns (module docstring); ``fa``/``fb`` are the Gauss points' fractions of the section."""
     xa = row[TR_XA:TR_XA + 6]
     xb = row[TR_XB:TR_XB + 6]
     c = C_ZANNA * h * h
@@ -87,10 +105,13 @@ def _step_operator(row, h, dh1, dh2, ca1, ca2, cb1, cb2, m, G, v):
         dxb[r] = row[TR_DXB + r] if r < 3 else 0.0
     ad_into(xb, dxa, ua)
     ad_into(xa, dxb, ub)
-    for r in range(6):
-        base = 0.5 * (xa[r] + xb[r]) + 2.0 * C_ZANNA * h * lead[r]
-        G[r, 0] = base * dh1 + 0.5 * h * (dxa[r] * ca1 + dxb[r] * cb1) + c * (ub[r] * cb1 - ua[r] * ca1)
-        G[r, 1] = base * dh2 + 0.5 * h * (dxa[r] * ca2 + dxb[r] * cb2) + c * (ub[r] * cb2 - ua[r] * ca2)
+    for j in range(n):
+        dh = length_rate(fp, s, j) / N
+        ca = point_rate(fp, s, fa, p, j)
+        cb = point_rate(fp, s, fb, p, j)
+        for r in range(6):
+            base = 0.5 * (xa[r] + xb[r]) + 2.0 * C_ZANNA * h * lead[r]
+            G[r, j] = base * dh + 0.5 * h * (dxa[r] * ca + dxb[r] * cb) + c * (ub[r] * cb - ua[r] * ca)
     for a in range(3):
         for r in range(6):
             e[r] = 0.0
@@ -100,33 +121,32 @@ def _step_operator(row, h, dh1, dh2, ca1, ca2, cb1, cb2, m, G, v):
         for i in range(m):
             va = row[TR_VA + i]
             vb = row[TR_VA + TR_MMAX + i]
-            col = 2 + a * m + i
+            col = n + a * m + i
             for r in range(6):
                 G[r, col] = c * (vb * pa[r] - va * pb[r])
             G[a, col] += 0.5 * h * (va + vb)
 
 
 @njit
-def _section_frame_tangents(q, ip, block, N, a0, da1, da2, b0, db1, db2, traj, s0, Jn, f0, Gs, TGs, v, YZ):
-    """Node Jacobians ``Jn[f0 + 1 .. f0 + N]`` from ``Jn[f0]`` by the grid recursion; stores each
-    step's ``G_k`` and ``T(Om_k) G_k`` (local columns) in ``Gs``/``TGs``."""
-    off = ip[IP_OFF + block]
-    m = ip[IP_M + BLOCK_SECTION[block]]
-    nl = 2 + 3 * m
+def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ):
+    """Node Jacobians ``Jn[f0 + 1 .. f0 + N]`` of exterior section s from ``Jn[f0]`` by the grid
+    recursion; stores each step's ``G_k`` and ``T(Om_k) G_k`` (local columns) in ``Gs``/``TGs``."""
+    n = ip[IP_NT]
+    p = s - n
+    off = ip[IP_OFF + ip[IP_SB0 + s]]
+    m = ip[IP_M + s]
+    N = ip[IP_N + s]
+    nl = n + 3 * m
     nq = q.shape[0]
-    h = (b0 - a0) / N
-    dh1 = (db1 - da1) / N
-    dh2 = (db2 - da2) / N
+    xa, xb = section_span(q, ip, fp, s)
+    h = (xb - xa) / N
     Y = YZ[0]
     Z = YZ[1]
     for k in range(N):
         row = traj[s0 + k]
         G = Gs[s0 + k]
         TG = TGs[s0 + k]
-        fa = (k + GAUSS[0]) / N
-        fb = (k + GAUSS[1]) / N
-        _step_operator(row, h, dh1, dh2, da1 + fa * (db1 - da1), da2 + fa * (db2 - da2),
-                       da1 + fb * (db1 - da1), da2 + fb * (db2 - da2), m, G, v)
+        _step_operator(row, h, fp, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, G, v)
         om = row[TR_OM:TR_OM + 6]
         a1, a2, a3, a4 = tangent_coefficients(om[0] * om[0] + om[1] * om[1] + om[2] * om[2])
         # T G = G + A (a1 G + A (a2 G + A (a3 G + a4 A G))), A = ad_om, on all columns at once
@@ -142,15 +162,15 @@ def _section_frame_tangents(q, ip, block, N, a0, da1, da2, b0, db1, db2, traj, s
             for l in range(nl):
                 TG[r, l] = Y[r, l]
         Rs = row[TR_R:TR_R + 9]
-        p = row[TR_P:TR_P + 3]
-        _ad_inverse_exp_rows(Rs, p, Jn[f0 + k], Jn[f0 + k + 1], nq)
-        _ad_inverse_exp_rows(Rs, p, TG, Y, nl)
+        pp = row[TR_P:TR_P + 3]
+        _ad_inverse_exp_rows(Rs, pp, Jn[f0 + k], Jn[f0 + k + 1], nq)
+        _ad_inverse_exp_rows(Rs, pp, TG, Y, nl)
         J1 = Jn[f0 + k + 1]
         for r in range(6):
-            J1[r, 0] += Y[r, 0]
-            J1[r, 1] += Y[r, 1]
+            for j in range(n):
+                J1[r, j] += Y[r, j]
             for t in range(3 * m):
-                J1[r, off + t] += Y[r, 2 + t]
+                J1[r, off + t] += Y[r, n + t]
 
 
 @njit(inline="always")
@@ -265,29 +285,27 @@ def _point_force_tangent(g, J, F, dF_body, Ls, dLs, dr):
 
 
 @njit
-def _node_gravity_tangent(g, J, grav, s, h, dh1, dh2, Ls, dLs, dr, jac, v):
-    """Node load ``F = s h a_g`` (s: Simpson weight times mass per length) and the grid-motion
-    rows ``Q[0:2] += s dh (a_g . r)`` of :func:`~ctr_fmu._kernels.kinematics._node_gravity`, differentiated."""
+def _node_gravity_tangent(g, J, grav, sw, h, fp, s, N, n, Ls, dLs, dr, jac, v):
+    """Node load ``F = sw h a_g`` (sw: Simpson weight times mass per length) and the grid-motion
+    rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` of :func:`~ctr_fmu._kernels.kinematics._node_gravity`, differentiated."""
     F = v[10]
     zero = v[11]
     for a in range(3):
-        F[a] = s * h * grav[a]
+        F[a] = sw * h * grav[a]
         zero[a] = 0.0
     _point_force_tangent(g, J, F, zero, Ls, dLs, dr)
     nq = J.shape[1]
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
-    for col, dh in ((0, dh1), (1, dh2)):
-        sd = s * dh
+    for col in range(n):
+        sd = sw * length_rate(fp, s, col) / N
         dLs[0, col] += sd * (r1 * grav[2] - r2 * grav[1])
         dLs[1, col] += sd * (r2 * grav[0] - r0 * grav[2])
         dLs[2, col] += sd * (r0 * grav[1] - r1 * grav[0])
         dLs[3, col] += sd * grav[0]
         dLs[4, col] += sd * grav[1]
         dLs[5, col] += sd * grav[2]
-    for j in range(nq):
-        ad = grav[0] * dr[0, j] + grav[1] * dr[1, j] + grav[2] * dr[2, j]
-        jac[0, j] -= s * dh1 * ad
-        jac[1, j] -= s * dh2 * ad
+        for j in range(nq):
+            jac[col, j] -= sd * (grav[0] * dr[0, j] + grav[1] * dr[1, j] + grav[2] * dr[2, j])
 
 
 @njit(inline="always")
@@ -355,7 +373,7 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
 
 @njit
-def _increment_hessian(q, ip, fp, block, row, nu, h, dh1, dh2, ca1, ca2, cb1, cb2, Xa, Xb, m, H, U, v, work):
+def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work):
     """``H = d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
 
     With ``ua_l``/``ub_l`` the derivatives of the Gauss-point strains xa, xb (angular only),
@@ -368,12 +386,13 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, dh1, dh2, ca1, ca2, cb1, cb
     where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D).
     ``U`` is an (8, NL_MAX) scratch.
     """
-    nl = 2 + 3 * m
+    nl = n + 3 * m
     xa = row[TR_XA:TR_XA + 6]
     xb = row[TR_XB:TR_XB + 6]
     c = C_ZANNA * h * h
     c2 = 2.0 * C_ZANNA
     ra, rb, lead, dda, ddb = v[20], v[21], v[22], v[23], v[24]
+    ca, cb, dh = v[25], v[26], v[27]
     ad_transpose(xa, nu, ra)
     ad_transpose(xb, nu, rb)
     ad_into(xa, xb, lead)
@@ -387,21 +406,22 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, dh1, dh2, ca1, ca2, cb1, cb
     for a in range(3):
         dda[a] = mode_value(q, ip, block, a, m, wa[2])
         ddb[a] = mode_value(q, ip, block, a, m, wb[2])
-    ca = (ca1, ca2)
-    cb = (cb1, cb2)
-    dh = (dh1, dh2)
+    for j in range(n):
+        ca[j] = point_rate(fp, s, fa, p, j)
+        cb[j] = point_rate(fp, s, fb, p, j)
+        dh[j] = length_rate(fp, s, j) / N
     for l in range(nl):
         for r in range(8):
             U[r, l] = 0.0
-    for p in range(2):
+    for j in range(n):
         for a in range(3):
-            U[a, p] = row[TR_DXA + a] * ca[p]
-            U[3 + a, p] = row[TR_DXB + a] * cb[p]
+            U[a, j] = row[TR_DXA + a] * ca[j]
+            U[3 + a, j] = row[TR_DXB + a] * cb[j]
     for t in range(3 * m):
         a = t // m
         i = t % m
-        U[a, 2 + t] = row[TR_VA + i]
-        U[3 + a, 2 + t] = row[TR_VA + TR_MMAX + i]
+        U[a, n + t] = row[TR_VA + i]
+        U[3 + a, n + t] = row[TR_VA + TR_MMAX + i]
     for l in range(nl):
         P = 0.0
         S = 0.0
@@ -421,43 +441,47 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, dh1, dh2, ca1, ca2, cb1, cb
                 va_i = row[TR_VA + i]
                 vb_i = row[TR_VA + TR_MMAX + i]
                 for jj in range(m):
-                    H[2 + a * m + i, 2 + b * m + jj] = cf * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
+                    H[n + a * m + i, n + b * m + jj] = cf * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
     # D rows and columns
-    for p in range(2):
-        for l in range(p, nl):
-            x0 = U[1, p] * U[5, l] - U[2, p] * U[4, l] + U[1, l] * U[5, p] - U[2, l] * U[4, p]
-            x1 = U[2, p] * U[3, l] - U[0, p] * U[5, l] + U[2, l] * U[3, p] - U[0, l] * U[5, p]
-            x2 = U[0, p] * U[4, l] - U[1, p] * U[3, l] + U[0, l] * U[4, p] - U[1, l] * U[3, p]
-            dhl = dh[l] if l < 2 else 0.0
-            val = (0.5 * (dh[p] * U[6, l] + dhl * U[6, p]) + c2 * (dh[p] * dhl * B + h * (dh[p] * U[7, l] + dhl * U[7, p]))
+    for j in range(n):
+        for l in range(j, nl):
+            x0 = U[1, j] * U[5, l] - U[2, j] * U[4, l] + U[1, l] * U[5, j] - U[2, l] * U[4, j]
+            x1 = U[2, j] * U[3, l] - U[0, j] * U[5, l] + U[2, l] * U[3, j] - U[0, l] * U[5, j]
+            x2 = U[0, j] * U[4, l] - U[1, j] * U[3, l] + U[0, l] * U[4, j] - U[1, l] * U[3, j]
+            dhl = dh[l] if l < n else 0.0
+            val = (0.5 * (dh[j] * U[6, l] + dhl * U[6, j]) + c2 * (dh[j] * dhl * B + h * (dh[j] * U[7, l] + dhl * U[7, j]))
                    + c * (x0 * nu[0] + x1 * nu[1] + x2 * nu[2]))
-            if l < 2:
+            if l < n:
                 for a in range(3):
-                    val += 0.5 * h * (dda[a] * ca[p] * ca[l] + ddb[a] * cb[p] * cb[l]) * nu[a]
-                    val += c * (ddb[a] * cb[p] * cb[l] * ra[a] - dda[a] * ca[p] * ca[l] * rb[a])
+                    val += 0.5 * h * (dda[a] * ca[j] * ca[l] + ddb[a] * cb[j] * cb[l]) * nu[a]
+                    val += c * (ddb[a] * cb[j] * cb[l] * ra[a] - dda[a] * ca[j] * ca[l] * rb[a])
             else:
-                a = (l - 2) // m
-                i = (l - 2) % m
-                ga = wa[1][i] * ca[p]
-                gb = wb[1][i] * cb[p]
+                a = (l - n) // m
+                i = (l - n) % m
+                ga = wa[1][i] * ca[j]
+                gb = wb[1][i] * cb[j]
                 val += 0.5 * h * (ga + gb) * nu[a] + c * (gb * ra[a] - ga * rb[a])
-            H[p, l] = val
-            H[l, p] = val
+            H[j, l] = val
+            H[l, j] = val
 
 
 @njit
-def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, traj, s0, frames, f0, Jn, Gs, TGs,
-                             Ls, dLs, dmu, dr, jac, mu_line, grav, work, v, Hl):
-    """Backward sweep of one section: subtracts from ``jac`` the step terms of dQ (module
+def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dmu, dr, jac, mu_line, grav,
+                             work, v, Hl):
+    """Backward sweep of exterior section s: subtracts from ``jac`` the step terms of dQ (module
     docstring) and carries ``Ls``/``dLs`` (spatial wrench beyond the current node) to node 0, whose
     own load is included on exit; the last node's load is added on entry."""
+    n = ip[IP_NT]
+    p = s - n
+    block = ip[IP_SB0 + s]
     off = ip[IP_OFF + block]
-    m = ip[IP_M + BLOCK_SECTION[block]]
-    nl = 2 + 3 * m
+    m = ip[IP_M + s]
+    N = ip[IP_N + s]
+    nl = n + 3 * m
     nq = q.shape[0]
-    h = (b0 - a0) / N
-    dh1 = (db1 - da1) / N
-    dh2 = (db2 - da2) / N
+    xa0, xb0 = section_span(q, ip, fp, s)
+    a0 = xa0 + q[p]
+    h = (xb0 - xa0) / N
     mu = v[0]
     nu = v[1]
     z = v[2]
@@ -466,7 +490,7 @@ def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, tr
     U = Hl[1]
     Dm = Hl[2]
     if mu_line != 0.0:
-        _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, dh1, dh2,
+        _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
                               Ls, dLs, dr, jac, v)
     for k in range(N - 1, -1, -1):
         row = traj[s0 + k]
@@ -489,7 +513,7 @@ def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, tr
         # (T G)^T dmu on the step's rows
         _wrench_tangent(g, J, mu, dLs, dmu, False)
         for l in range(nl):
-            rr = _glob(l, off)
+            rr = _glob(l, off, n)
             t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
             for j in range(nq):
                 jac[rr, j] -= (t0 * dmu[0, j] + t1 * dmu[1, j] + t2 * dmu[2, j] + t3 * dmu[3, j]
@@ -499,8 +523,7 @@ def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, tr
         fb = (k + GAUSS[1]) / N
         Xa = a0 + (k + GAUSS[0]) * h
         Xb = a0 + (k + GAUSS[1]) * h
-        _increment_hessian(q, ip, fp, block, row, nu, h, dh1, dh2, da1 + fa * (db1 - da1), da2 + fa * (db2 - da2),
-                           da1 + fb * (db1 - da1), da2 + fb * (db2 - da2), Xa, Xb, m, H, U, v, work)
+        _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work)
         _tangent_transpose_derivative(om, mu, Dm, v)
         for r in range(6):  # DG = Dm G, in U's rows
             for lc in range(nl):
@@ -511,7 +534,7 @@ def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, tr
                     U[r, lc] += d * G[t, lc]
         # G^T (Dm G): D rows directly; block row (a, i) of G^T is (h/2)(va_i + vb_i) e_a^T
         # + c (vb_i (ad_xa e_a)^T - va_i (ad_xb e_a)^T), so three rows per mode serve all i
-        for lr in range(2):
+        for lr in range(n):
             for r in range(6):
                 gr = G[r, lr]
                 for lc in range(nl):
@@ -538,114 +561,59 @@ def _section_wrench_tangents(q, ip, fp, block, N, a0, da1, da2, b0, db1, db2, tr
                 va = row[TR_VA + i]
                 vb = row[TR_VA + TR_MMAX + i]
                 al = 0.5 * h * (va + vb)
-                lr = 2 + a * m + i
+                lr = n + a * m + i
                 for lc in range(nl):
                     H[lr, lc] += al * U[a, lc] + c * (vb * U[6, lc] - va * U[7, lc])
         for lr in range(nl):
-            rr = _glob(lr, off)
-            jac[rr, 0] -= H[lr, 0]
-            jac[rr, 1] -= H[lr, 1]
+            rr = _glob(lr, off, n)
+            for j in range(n):
+                jac[rr, j] -= H[lr, j]
             for t in range(3 * m):
-                jac[rr, off + t] -= H[lr, 2 + t]
+                jac[rr, off + t] -= H[lr, n + t]
         if mu_line != 0.0:
-            _node_gravity_tangent(g, J, grav, simpson_weight(k, N) * mu_line, h, dh1, dh2, Ls, dLs, dr, jac, v)
-
-
-@njit
-def _add_roll_hessian(q, ip, fp, scale, M, work):
-    """``M += scale * d^2 roll/dq^2``, ``roll = a1 + (Psi12(D1) - Psi12(0)) q12`` (orifice, docs/model.md §3)."""
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = block_basis(ip, fp, B12, q[0], val, der, der2, anti)
-    off = ip[IP_OFF + B12]
-    for i in range(m):
-        M[off + i, 0] += scale * val[i]
-        M[0, off + i] += scale * val[i]
-    M[0, 0] += scale * mode_value(q, ip, B12, 0, m, der)
-
-
-@njit
-def _add_interface_hessian(q, ip, fp, scale, M, work):
-    """``M += scale * d^2 theta(b4)/dq^2``, ``theta(b4) = theta_base + Psi_t3(b4) qt3``,
-    ``b4 = L1 + D2 - D1`` (docs/model.md §4.2 item 7)."""
-    add_theta_base_hessian(q, ip, fp, scale, M, work)
-    val, der, der2, anti = work[0], work[1], work[2], work[3]
-    m = block_basis(ip, fp, BT3, tube_constant(fp, 0, FP_L) + q[1] - q[0], val, der, der2, anti)
-    off = ip[IP_OFF + BT3]
-    for i in range(m):
-        v = scale * val[i]
-        M[off + i, 0] -= v
-        M[0, off + i] -= v
-        M[off + i, 1] += v
-        M[1, off + i] += v
-    dd = scale * mode_value(q, ip, BT3, 0, m, der)
-    M[0, 0] += dd
-    M[0, 1] -= dd
-    M[1, 0] -= dd
-    M[1, 1] += dd
+            _node_gravity_tangent(g, J, grav, simpson_weight(k, N) * mu_line, h, fp, s, N, n, Ls, dLs, dr, jac, v)
 
 
 @njit
 def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, traj, jac,
-                      Jn, steps, rows, G, work, v, Hl, dKl):
+                      Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc):
     """Fill ``jac`` (nq x nq) with dR/dq of :func:`~ctr_fmu._kernels.residual.evaluate` at ``q``; also
     refreshes ``frames``/``traj``. The other arguments are the arrays of :func:`jacobian_workspace`."""
+    n = ip[IP_NT]
     nq = q.shape[0]
-    D1 = q[0]
-    D2 = q[1]
-    L1 = tube_constant(fp, 0, FP_L)
-    L2 = tube_constant(fp, 1, FP_L)
-    N3 = ip[IP_N + 2]
-    N4 = ip[IP_N + 3]
-    nf = N3 + N4 + 2
-    b4 = L1 + D2 - D1
+    nf = frames.shape[0]
     w0 = work[0]
     w1 = work[1]
-    elastic_jacobian(q, ip, fp, variant_energy, jac, w0, w1, rows[RW_DTH], G, dKl)
+    elastic_jacobian(q, ip, fp, variant_energy, jac, w0, w1, rows[RW_DA:RW_DA + MAX_TUBES], G, dKl, gstq, sc[0], sc[1])
     forward_kinematics(q, ip, fp, frames, traj, w0)
-    theta_b4 = angle_value(q, ip, fp, ip[IP_EXI], w0)
-    t3_b4 = mode_value(q, ip, BT3, 0, block_basis(ip, fp, BT3, b4, w0[0], w0[1], w0[2], w0[3]), w0[0])
-    # droll/dq (orifice) and dtheta(b4)/dq (S3/S4 interface)
-    roll_row = rows[RW_ROLL]
-    th_row = rows[RW_THETA]
-    for j in range(nq):
-        roll_row[j] = 0.0
-    val, der, der2, anti = w0[0], w0[1], w0[2], w0[3]
-    m12 = block_basis(ip, fp, B12, D1, val, der, der2, anti)
-    o12 = ip[IP_OFF + B12]
-    for i in range(m12):
-        roll_row[o12 + i] = anti[i]
-    roll_row[0] = mode_value(q, ip, B12, 0, m12, val)
-    block_basis(ip, fp, B12, 0.0, val, der, der2, anti)
-    for i in range(m12):
-        roll_row[o12 + i] -= anti[i]
-    roll_row[2] = 1.0
-    angle_gradient(q, ip, fp, ip[IP_EXA + 1], th_row, w1)
-    mt = block_basis(ip, fp, BT3, b4, val, der, der2, anti)
-    ot3 = ip[IP_OFF + BT3]
-    for i in range(mt):
-        th_row[ot3 + i] += anti[i]
-    th_row[0] -= t3_b4
-    th_row[1] += t3_b4
-    # forward sweep of the node Jacobians
+    # forward sweep of the node Jacobians: the orifice frame, the sections and their interfaces
     Gs = steps[0]
     TGs = steps[1]
+    th_row = rows[RW_THETA]
+    angle_gradient(q, ip, fp, 0, th_row, w0)
     for r in range(6):
         for j in range(nq):
-            Jn[0, r, j] = roll_row[j] if r == 0 else 0.0
-    _section_frame_tangents(q, ip, B13, N3, D1, 1.0, 0.0, L1, 0.0, 0.0, traj, 0, Jn, 0, Gs, TGs, v, Hl)
-    ct = np.cos(theta_b4)
-    st = np.sin(theta_b4)
-    for base in (0, 3):  # Ad_{g_x(-theta)} J + e1 dtheta
-        for j in range(nq):
-            yv = Jn[N3, base + 1, j]
-            zv = Jn[N3, base + 2, j]
-            Jn[N3 + 1, base, j] = Jn[N3, base, j]
-            Jn[N3 + 1, base + 1, j] = ct * yv + st * zv
-            Jn[N3 + 1, base + 2, j] = -st * yv + ct * zv
-    for j in range(nq):
-        Jn[N3 + 1, 0, j] += th_row[j]
-    _section_frame_tangents(q, ip, B24, N4, b4, -1.0, 1.0, L2, 0.0, 0.0, traj, N3, Jn, N3 + 1, Gs, TGs, v, Hl)
-    # backward sweep: tip load, then S4, the interface, S3, the orifice
+            Jn[0, r, j] = th_row[j] if r == 0 else 0.0
+    f0 = 0
+    for p in range(n):
+        N = ip[IP_N + n + p]
+        _section_frame_tangents(q, ip, fp, n + p, traj, f0 - p, Jn, f0, Gs, TGs, v, Hl)
+        if p < n - 1:  # Ad_{g_x(-I)} J + e1 dI/dq
+            theta = angle_gradient(q, ip, fp, ip[IP_EXI + p], th_row, w0)
+            ct = np.cos(theta)
+            st = np.sin(theta)
+            a = f0 + N
+            for base in (0, 3):
+                for j in range(nq):
+                    yv = Jn[a, base + 1, j]
+                    zv = Jn[a, base + 2, j]
+                    Jn[a + 1, base, j] = Jn[a, base, j]
+                    Jn[a + 1, base + 1, j] = ct * yv + st * zv
+                    Jn[a + 1, base + 2, j] = -st * yv + ct * zv
+            for j in range(nq):
+                Jn[a + 1, 0, j] += th_row[j]
+        f0 += N + 1
+    # backward sweep: the tip load, then each section and the angle at its start
     Ls = v[4]
     lam = v[5]
     fb = v[6]
@@ -670,26 +638,26 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
             fb[a] = 0.0  # a spatially fixed force: no follower term
     _point_force_tangent(gt, Jn[nf - 1], Fs, fb, Ls, dLs, dr)
     has_g = grav[0] != 0.0 or grav[1] != 0.0 or grav[2] != 0.0
-    mu4 = tube_constant(fp, 1, FP_MU) if has_g else 0.0
-    _section_wrench_tangents(q, ip, fp, B24, N4, b4, -1.0, 1.0, L2, 0.0, 0.0, traj, N3, frames, N3 + 1, Jn, Gs,
-                             TGs, Ls, dLs, dmu, dr, jac, mu4, grav, work, v, Hl)
-    _body_wrench(frames[N3 + 1], Ls, lam)
-    _wrench_tangent(frames[N3 + 1], Jn[N3 + 1], lam, dLs, dmu, True)
-    for i in range(nq):
-        if th_row[i] != 0.0:
-            for j in range(nq):
-                jac[i, j] -= th_row[i] * dmu[0, j]
-    _add_interface_hessian(q, ip, fp, -lam[0], jac, w0)
-    mu3 = (tube_constant(fp, 0, FP_MU) + tube_constant(fp, 1, FP_MU)) if has_g else 0.0
-    _section_wrench_tangents(q, ip, fp, B13, N3, D1, 1.0, 0.0, L1, 0.0, 0.0, traj, 0, frames, 0, Jn, Gs,
-                             TGs, Ls, dLs, dmu, dr, jac, mu3, grav, work, v, Hl)
-    _body_wrench(frames[0], Ls, lam)
-    _wrench_tangent(frames[0], Jn[0], lam, dLs, dmu, True)
-    for i in range(nq):
-        if roll_row[i] != 0.0:
-            for j in range(nq):
-                jac[i, j] -= roll_row[i] * dmu[0, j]
-    _add_roll_hessian(q, ip, fp, -lam[0], jac, w0)
-    if has_g:  # straight parts in the guide: Q[0:2] -= mu g_x D
-        jac[0, 0] += tube_constant(fp, 0, FP_MU) * grav[0]
-        jac[1, 1] += tube_constant(fp, 1, FP_MU) * grav[0]
+    mu_line = 0.0
+    s0 = traj.shape[0]
+    for p in range(n - 1, -1, -1):
+        N = ip[IP_N + n + p]
+        f0 -= N + 1
+        s0 -= N
+        if has_g:
+            mu_line += tube_constant(fp, p, FP_MU)
+        _section_wrench_tangents(q, ip, fp, n + p, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dmu, dr, jac, mu_line,
+                                 grav, work, v, Hl)
+        # Q += (e1 . Lambda) d(angle)/dq at the section's first node: the orifice roll or an interface angle
+        e = 0 if p == 0 else ip[IP_EXI + p - 1]
+        _body_wrench(frames[f0], Ls, lam)
+        _wrench_tangent(frames[f0], Jn[f0], lam, dLs, dmu, True)
+        angle_gradient(q, ip, fp, e, th_row, w0)
+        for i in range(nq):
+            if th_row[i] != 0.0:
+                for j in range(nq):
+                    jac[i, j] -= th_row[i] * dmu[0, j]
+        angle_hessian(q, ip, fp, e, -lam[0], jac, w0)
+    if has_g:  # straight parts in the guide: Q[D_j] -= mu_j g_x D_j
+        for j in range(n):
+            jac[j, j] += tube_constant(fp, j, FP_MU) * grav[0]
