@@ -1,10 +1,16 @@
-"""The analytic residual Jacobian (ctr_fmu._kernels.tangent) against the complex-step oracle on random robots."""
+"""The analytic residual Jacobian (ctr_fmu._kernels.tangent) against the complex-step oracle on random robots
+of two, three and four tubes."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import MODELS
+from test_ntube_gvs import four_tube, nested_robot
+from test_ntube_gvs import random_q as random_ntube_q
+from test_ntube_gvs import random_robot as random_ntube_robot
 
+import ctr_fmu
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu.errors import InvalidInputError
 from ctr_fmu.model.grid import minimum_steps
@@ -57,6 +63,23 @@ def test_analytic_jacobian_matches_complex_step(robot, seed):
                 assert err < TOL, (r.discretisation, frame, variant, gravity is not None, err)
 
 
+@pytest.mark.parametrize("n_tubes,seed", [(3, 0), (3, 1), (4, 0)])
+def test_analytic_jacobian_matches_complex_step_for_n_tubes(n_tubes, seed):
+    """Random precurvatures, orders 1..6 per section, both bases, random grids (tests/test_ntube_gvs.py)."""
+    three = ctr_fmu.load_robot(MODELS / "three-tube.toml")
+    rng = np.random.default_rng(200 + 10 * n_tubes + seed)
+    r = random_ntube_robot(three if n_tubes == 3 else four_tube(three), rng)
+    force = rng.normal(size=3)
+    for frame in ("local", "spatial"):
+        for variant in ("energy", "projection"):
+            for gravity in (None, rng.normal(size=3) * 9.81):
+                m = StaticModel(r, frame, variant, gravity=gravity)
+                q = random_ntube_q(r, m.nq, rng)
+                oracle = m.jacobian(q, force, method="complex_step")
+                err = np.abs(m.jacobian(q, force) - oracle).max() / np.abs(oracle).max()
+                assert err < TOL, (r.discretisation, frame, variant, gravity is not None, err)
+
+
 def test_columns_load_scale_and_method(robot):
     m = StaticModel(robot.with_discretisation(basis_order=3), "spatial", "energy", gravity=[0.0, -9.81, 0.0])
     rng = np.random.default_rng(7)
@@ -88,6 +111,20 @@ def test_the_size_limits_fit_the_kernels_workspaces(robot):
     m = StaticModel(r, "spatial", "energy", gravity=[0.0, 0.0, -9.81])
     q = random_q(r, m.nq, rng)
     F = np.array([0.2, -0.1, 0.3])
+    assert np.isfinite(m.residual(q, F)).all()
+    oracle = m.jacobian(q, F, method="complex_step")
+    assert np.abs(m.jacobian(q, F) - oracle).max() < TOL * np.abs(oracle).max()
+
+
+def test_the_tube_limit_fits_the_kernels_workspaces():
+    """``MAX_TUBES`` tubes at the largest basis order (on the coarsest grid it allows): the section,
+    block and angle tables and every local workspace sized from MAX_TUBES hold them."""
+    from ctr_fmu.model.robot import MAX_BASIS_ORDER, MAX_TUBES
+
+    robot = nested_robot(MAX_TUBES).with_discretisation(basis_order=MAX_BASIS_ORDER, steps=minimum_steps(MAX_BASIS_ORDER))
+    m = StaticModel(robot, "local", "energy", gravity=[0.0, -9.81, 0.0])
+    q = random_ntube_q(robot, m.nq, np.random.default_rng(5))
+    F = np.array([0.1, 0.2, -0.1])
     assert np.isfinite(m.residual(q, F)).all()
     oracle = m.jacobian(q, F, method="complex_step")
     assert np.abs(m.jacobian(q, F) - oracle).max() < TOL * np.abs(oracle).max()

@@ -18,7 +18,7 @@ from ctr_fmu._kernels.layout import MAX_TUBES, WORK_WIDTH
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu._kernels.se3 import inverse
 from ctr_fmu.model.grid import minimum_steps
-from ctr_fmu.model.robot import Discretisation, Precurvature, Tube, section_lengths
+from ctr_fmu.model.robot import Discretisation, Precurvature, Robot, Tube, section_lengths
 
 Q3 = (0.02, 0.04, 0.08, 0.3, -0.2, 0.5)  # the three-tube robot's nominal insertion, base rotations as in test_ntube_references
 FORCE = (0.2, -0.3, 0.1)
@@ -41,6 +41,19 @@ def four_tube(three):
     return replace(three, tubes=(sheath,) + three.tubes, discretisation=disc)
 
 
+def nested_robot(n):
+    """n nested NiTi tubes, outermost first: radii shrinking by 0.3 mm, lengths growing by 40 mm,
+    constant precurvatures of 3..8 1/m in different planes; nominal D_j = 10 + 15 (j - 1) mm."""
+    tubes = []
+    for j in range(n):
+        ro = 3.0e-3 - 0.3e-3 * j
+        tubes.append(Tube(name=f"tube{j + 1}", length=0.1 + 0.04 * j, inner_radius=0.0 if j == n - 1 else ro - 0.12e-3,
+                          outer_radius=ro, youngs_modulus=58e9, shear_modulus=21.5e9, density=6450.0,
+                          precurvature=Precurvature(coefficients=(3.0 + j,), straight_length=0.0, plane_angle=0.6 * j)))
+    disc = Discretisation(basis="legendre", basis_order=(3,) * (2 * n), nominal_d=tuple(0.01 + 0.015 * j for j in range(n)))
+    return Robot(name=f"{n}-tube", tubes=tuple(tubes), discretisation=disc)
+
+
 def random_robot(base, rng):
     """``base``'s tubes with random precurvature polynomials (straight proximal parts, bending planes),
     random basis orders 1..6 per section, a random basis family and random grids."""
@@ -60,16 +73,17 @@ def random_robot(base, rng):
 
 
 def random_q(robot, nq, rng):
-    """A random feasible base (``D_j < D_{j+1} < D_j + L_{j+1} - L_j``) and random shape coordinates."""
+    """A random feasible base near the nominal insertion (each guide section scaled by 0.6..1.4, so the
+    blocks' scaled abscissae stay near [-1, 1]) and random shape coordinates."""
     n = robot.n_tubes
-    L = [t.length for t in robot.tubes]
+    d = np.asarray(robot.nominal_d)
     q = np.zeros(nq)
-    q[0] = rng.uniform(0.1, 0.7) * L[0]
-    for j in range(1, n):
-        q[j] = q[j - 1] + rng.uniform(0.1, 0.9) * (L[j] - L[j - 1])
+    while True:
+        q[:n] = np.cumsum(np.diff(d, prepend=0.0) * rng.uniform(0.6, 1.4, n))
+        if np.all(section_lengths(robot, q[:2 * n]) > 0.0):
+            break
     q[n:2 * n] = rng.uniform(-np.pi, np.pi, n)
     q[2 * n:] = rng.normal(size=nq - 2 * n) * 2.0
-    assert np.all(section_lengths(robot, q[:2 * n]) > 0.0)
     return q
 
 
