@@ -226,14 +226,24 @@ def _solve_shape(model, q_b, force, tol=1e-12, max_iter=60):
     raise AssertionError(f"no convergence: |R_s| = {np.abs(R).max():.3g}")
 
 
-def test_three_tube_equilibrium_matches_cosserat(three):
-    ref = cosserat.forward(three, Q3, FORCE, frame="spatial", gravity=GRAVITY)
+CASES = [(Q3, FORCE, "spatial", GRAVITY),
+         ((0.02, 0.04, 0.08, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), "local", None),  # unloaded, aligned: exact
+         ((0.03, 0.05, 0.10, 0.6, -0.9, 0.2), (0.5, -0.5, 0.5), "local", None),  # a follower load
+         ((0.015, 0.05, 0.07, -0.4, 0.3, 1.0), (-0.3, 0.4, 0.2), "spatial", (0.0, 0.0, -9.81))]
+
+
+@pytest.mark.parametrize("k", range(len(CASES)))
+def test_three_tube_equilibrium_matches_cosserat(three, k):
+    """Issue 13's targets at basis order 3 on the default grid: tip 1e-7 m, tau_D 1e-5 N, tau_a 1e-6 N m
+    (measured: at most 8e-10 m, 7e-8 N, 1.3e-9 N m)."""
+    q_b, force, frame, gravity = CASES[k]
+    ref = cosserat.forward(three, q_b, force, frame=frame, gravity=gravity)
     assert ref.converged
-    model = StaticModel(three.with_discretisation(basis_order=3), "spatial", "energy", gravity=GRAVITY)
-    q = _solve_shape(model, np.array(Q3), np.array(FORCE))
-    R = model.residual(q, np.array(FORCE))
+    model = StaticModel(three.with_discretisation(basis_order=3), frame, "energy", gravity=gravity)
+    q = _solve_shape(model, np.array(q_b), np.array(force))
+    R = model.residual(q, np.array(force))
     tau = np.concatenate([-R[:3], R[3:6]])
-    tip = model.evaluate(q, np.array(FORCE)).g_tip[:3, 3]
+    tip = model.evaluate(q, np.array(force)).g_tip[:3, 3]
     errors = (np.linalg.norm(tip - ref.tip_position), np.abs(tau[:3] - ref.tau_b[:3]).max(),
               np.abs(tau[3:] - ref.tau_b[3:]).max())
     assert errors[0] < 1e-7 and errors[1] < 1e-5 and errors[2] < 1e-6, errors
