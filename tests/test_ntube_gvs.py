@@ -235,7 +235,7 @@ CASES = [(Q3, FORCE, "spatial", GRAVITY),
 @pytest.mark.parametrize("k", range(len(CASES)))
 def test_three_tube_equilibrium_matches_cosserat(three, k):
     """Issue 13's targets at basis order 3 on the default grid: tip 1e-7 m, tau_D 1e-5 N, tau_a 1e-6 N m
-    (measured: at most 8e-10 m, 7e-8 N, 1.3e-9 N m)."""
+    (measured: at most 8e-10 m, 7e-8 N, 1.2e-9 N m)."""
     q_b, force, frame, gravity = CASES[k]
     ref = cosserat.forward(three, q_b, force, frame=frame, gravity=gravity)
     assert ref.converged

@@ -67,22 +67,21 @@ def precurvature_second(fp, tube, X):
 
 
 @njit(inline="always")
-def _strain_gradient(out, nl, loc, q, ip, b, mode, m, vec, dvec, fp, s, f, tube, n):
-    """Value ``vec . q_b[mode]`` of a strain at the moving abscissa of ``tube`` at fraction f of
-    section s, and its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j``
-    on the D columns."""
+def _strain_gradient(out, nl, loc, q, ip, b, mode, m, vec, dvec, rate, n):
+    """Value ``vec . q_b[mode]`` of a strain at a moving material point (``rate[j] = dX/dD_j``) and
+    its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j`` on the D columns."""
     for j in range(nl):
         out[j] = 0.0
     for i in range(m):
         out[loc + i] = vec[i]
     d = mode_value(q, ip, b, mode, m, dvec)
     for j in range(n):
-        out[j] += d * point_rate(fp, s, f, tube, j)
+        out[j] = d * rate[j]
     return mode_value(q, ip, b, mode, m, vec)
 
 
 @njit(inline="always")
-def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, fp, s, f, tube, n):
+def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate, n):
     """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``."""
     for i in range(m):
         r = r0 + i
@@ -91,14 +90,14 @@ def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, fp, s, f, tube, n):
             dKl[r, j] += v * gs[j]
         e = sv * dvec[i]
         for j in range(n):
-            dKl[r, j] += e * point_rate(fp, s, f, tube, j)
+            dKl[r, j] += e * rate[j]
 
 
 @njit(inline="always")
-def _add_rate(out, n, c, fp, s, f, tube):
+def _add_rate(out, n, c, rate):
     """``out[D_j] -= c dX/dD_j``: the D part of the gradient of ``-k^o(X)`` (c: the precurvature's X-derivative)."""
     for j in range(n):
-        out[j] -= c * point_rate(fp, s, f, tube, j)
+        out[j] -= c * rate[j]
 
 
 @njit
@@ -139,29 +138,38 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
     gth, gt1, gt2, gr1, gr2 = G[15], G[16], G[17], G[18], G[19]
     gnx, gny, gnz, gby, gbz, gtq = G[20], G[21], G[22], G[23], G[24], G[25]
     gs1, gs2 = G[26], G[27]
+    dw, rb, rt = G[28], G[29], G[30]  # 1/2 dh/dD_j, dX_b/dD_j, dX_t/dD_j
+    need_d = variant_energy or nb > 1
+    if width == 1:  # a torsion: no bending strains
+        for j in range(nl):
+            gk1[j] = 0.0
+            gk2[j] = 0.0
+            gd1[j] = 0.0
+            gd2[j] = 0.0
+    for j in range(n):
+        dw[j] = 0.5 * length_rate(fp, s, j) / N
     for k in range(N):
         for c in GAUSS:
             f = (k + c) / N
+            for j in range(n):
+                rb[j] = point_rate(fp, s, f, bt, j)
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0 = _strain_gradient(gk0, nl, n, q, ip, bb, 0, m, val, der, fp, s, f, bt, n)
-            d0 = _strain_gradient(gd0, nl, n, q, ip, bb, 0, m, der, der2, fp, s, f, bt, n)
+            k0 = _strain_gradient(gk0, nl, n, q, ip, bb, 0, m, val, der, rb, n)
             k1 = 0.0
             k2 = 0.0
+            d0 = 0.0
             d1 = 0.0
             d2 = 0.0
             if width == 3:
-                k1 = _strain_gradient(gk1, nl, n + m, q, ip, bb, 1, m, val, der, fp, s, f, bt, n)
-                k2 = _strain_gradient(gk2, nl, n + 2 * m, q, ip, bb, 2, m, val, der, fp, s, f, bt, n)
-                d1 = _strain_gradient(gd1, nl, n + m, q, ip, bb, 1, m, der, der2, fp, s, f, bt, n)
-                d2 = _strain_gradient(gd2, nl, n + 2 * m, q, ip, bb, 2, m, der, der2, fp, s, f, bt, n)
-            else:
-                for j in range(nl):
-                    gk1[j] = 0.0
-                    gk2[j] = 0.0
-                    gd1[j] = 0.0
-                    gd2[j] = 0.0
+                k1 = _strain_gradient(gk1, nl, n + m, q, ip, bb, 1, m, val, der, rb, n)
+                k2 = _strain_gradient(gk2, nl, n + 2 * m, q, ip, bb, 2, m, val, der, rb, n)
+            if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
+                d0 = _strain_gradient(gd0, nl, n, q, ip, bb, 0, m, der, der2, rb, n)
+                if width == 3:
+                    d1 = _strain_gradient(gd1, nl, n + m, q, ip, bb, 1, m, der, der2, rb, n)
+                    d2 = _strain_gradient(gd2, nl, n + 2 * m, q, ip, bb, 2, m, der, der2, rb, n)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
             ddky0, ddkz0 = precurvature_second(fp, bt, Xb)
@@ -172,8 +180,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 gmx[j] = GJb * gk0[j]
                 gmy[j] = EIb * gk1[j]
                 gmz[j] = EIb * gk2[j]
-            _add_rate(gmy, n, EIb * dky0, fp, s, f, bt)
-            _add_rate(gmz, n, EIb * dkz0, fp, s, f, bt)
+            _add_rate(gmy, n, EIb * dky0, rb)
+            _add_rate(gmz, n, EIb * dkz0, rb)
             M0 = mx
             M1 = my
             M2 = mz
@@ -182,10 +190,9 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 gM1[j] = w * gmy[j]
                 gM2[j] = w * gmz[j]
             for j in range(n):
-                dw = 0.5 * length_rate(fp, s, j) / N
-                gM0[j] += mx * dw
-                gM1[j] += my * dw
-                gM2[j] += mz * dw
+                gM0[j] += mx * dw[j]
+                gM1[j] += my * dw[j]
+                gM2[j] += mz * dw[j]
             if variant_energy:
                 e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
                 de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
@@ -193,21 +200,23 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     ge[j] = mx * gk0[j] + my * gk1[j] + mz * gk2[j]
                     gde[j] = (gmx[j] * d0 + mx * gd0[j] + gmy[j] * (d1 - dky0) + my * gd1[j]
                               + gmz[j] * (d2 - dkz0) + mz * gd2[j])
-                _add_rate(ge, n, my * dky0 + mz * dkz0, fp, s, f, bt)
-                _add_rate(gde, n, my * ddky0 + mz * ddkz0, fp, s, f, bt)
-                _grid_tangent(dKl, fp, s, N, n, nl, f, bt, w, e, de, ge, gde)
+                _add_rate(ge, n, my * dky0 + mz * dkz0, rb)
+                _add_rate(gde, n, my * ddky0 + mz * ddkz0, rb)
+                _grid_tangent(dKl, n, nl, dw, rb, w, e, de, ge, gde)
             # the inner tubes
             for t in range(bt + 1, n):
                 blk = bb + t - bt
                 lt = n + width * m + (t - bt - 1) * m
+                for j in range(n):
+                    rt[j] = point_rate(fp, s, f, t, j)
                 Xt = x + q[t]
                 block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
-                t1 = _strain_gradient(gt1, nl, lt, q, ip, blk, 0, m, tv, td, fp, s, f, t, n)
-                t2 = _strain_gradient(gt2, nl, lt, q, ip, blk, 0, m, td, td2, fp, s, f, t, n)
+                t1 = _strain_gradient(gt1, nl, lt, q, ip, blk, 0, m, tv, td, rt, n)
+                t2 = _strain_gradient(gt2, nl, lt, q, ip, blk, 0, m, td, td2, rt, n)
                 ct = 1.0
                 st = 0.0
                 if exterior:
-                    theta = th0[t] + _strain_gradient(gth, nl, lt, q, ip, blk, 0, m, ta, tv, fp, s, f, t, n)
+                    theta = th0[t] + _strain_gradient(gth, nl, lt, q, ip, blk, 0, m, ta, tv, rt, n)
                     gth[nr + t - bt - 1] = 1.0
                     ct = np.cos(theta)
                     st = np.sin(theta)
@@ -231,8 +240,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     gnx[j] = GJ * (gk0[j] + gt1[j])
                     gny[j] = EI * gr1[j]
                     gnz[j] = EI * gr2[j]
-                _add_rate(gny, n, EI * day0, fp, s, f, t)
-                _add_rate(gnz, n, EI * daz0, fp, s, f, t)
+                _add_rate(gny, n, EI * day0, rt)
+                _add_rate(gnz, n, EI * daz0, rt)
                 for j in range(nl):
                     gby[j] = ct * gny[j] - st * gnz[j] - bz * gth[j]
                     gbz[j] = st * gny[j] + ct * gnz[j] + by * gth[j]
@@ -245,16 +254,15 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     gM1[j] += w * gby[j]
                     gM2[j] += w * gbz[j]
                 for j in range(n):
-                    dw = 0.5 * length_rate(fp, s, j) / N
-                    gM0[j] += nx * dw
-                    gM1[j] += by * dw
-                    gM2[j] += bz * dw
+                    gM0[j] += nx * dw[j]
+                    gM1[j] += by * dw[j]
+                    gM2[j] += bz * dw[j]
                 # sliding: K[bt] += w sl, K[t] -= w sl
                 sl = nx * d0 + by * d1 + bz * d2
                 for j in range(nl):
                     gs[j] = w * (gnx[j] * d0 + nx * gd0[j] + gby[j] * d1 + by * gd1[j] + gbz[j] * d2 + bz * gd2[j])
                 for j in range(n):
-                    gs[j] += sl * 0.5 * length_rate(fp, s, j) / N
+                    gs[j] += sl * dw[j]
                 for j in range(nl):
                     dKl[bt, j] += gs[j]
                     dKl[t, j] -= gs[j]
@@ -267,9 +275,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     gtq[j] *= w
                     gs[j] = w * gnx[j]
                 for j in range(n):
-                    dw = 0.5 * length_rate(fp, s, j) / N
-                    gtq[j] += tq * dw
-                    gs[j] += nx * dw
+                    gtq[j] += tq * dw[j]
+                    gs[j] += nx * dw[j]
                 for j in range(nl):
                     gstq[t, j] += gtq[j]
                 for i in range(m):
@@ -278,7 +285,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                         dKl[r, j] += ta[i] * gtq[j] + tv[i] * gs[j]
                     ev = w * (tq * tv[i] + nx * td[i])
                     for j in range(n):
-                        dKl[r, j] += ev * point_rate(fp, s, f, t, j)
+                        dKl[r, j] += ev * rt[j]
                 if variant_energy:
                     et = 0.5 * ((k0 + t1) * nx + (r1 - ay0) * ny + (r2 - az0) * nz)
                     s1 = ct * d1 + st * d2 + t1 * r2
@@ -290,17 +297,17 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                         gs1[j] = ct * gd1[j] + st * gd2[j] + u1 * gth[j] + r2 * gt1[j] + t1 * gr2[j]
                         gs2[j] = -st * gd1[j] + ct * gd2[j] - u2 * gth[j] - r1 * gt1[j] - t1 * gr1[j]
                         ge[j] = nx * (gk0[j] + gt1[j]) + ny * gr1[j] + nz * gr2[j]
-                    _add_rate(ge, n, ny * day0 + nz * daz0, fp, s, f, t)
-                    _add_rate(gs1, n, dday0, fp, s, f, t)
-                    _add_rate(gs2, n, ddaz0, fp, s, f, t)
+                    _add_rate(ge, n, ny * day0 + nz * daz0, rt)
+                    _add_rate(gs1, n, dday0, rt)
+                    _add_rate(gs2, n, ddaz0, rt)
                     for j in range(nl):
                         gde[j] = (gnx[j] * (d0 + t2) + nx * (gd0[j] + gt2[j]) + gny[j] * (s1 - day0) + ny * gs1[j]
                                   + gnz[j] * (s2 - daz0) + nz * gs2[j])
-                    _grid_tangent(dKl, fp, s, N, n, nl, f, t, w, et, de, ge, gde)
-            _local_rows(dKl, n, m, val, der, w * M0, gM0, nl, fp, s, f, bt, n)
+                    _grid_tangent(dKl, n, nl, dw, rt, w, et, de, ge, gde)
+            _local_rows(dKl, n, m, val, der, w * M0, gM0, nl, rb, n)
             if width == 3:
-                _local_rows(dKl, n + m, m, val, der, w * M1, gM1, nl, fp, s, f, bt, n)
-                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, gM2, nl, fp, s, f, bt, n)
+                _local_rows(dKl, n + m, m, val, der, w * M1, gM1, nl, rb, n)
+                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, gM2, nl, rb, n)
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
         gr = r if r < n else ob + r - n
@@ -326,15 +333,15 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
 
 
 @njit(inline="always")
-def _grid_tangent(dKl, fp, s, N, n, nl, f, tube, w, e, de, ge, gde):
-    """Derivative of the energy variant's ``K[D_j] += 1/2 dh/dD_j e + w de dX/dD_j``."""
+def _grid_tangent(dKl, n, nl, dw, rate, w, e, de, ge, gde):
+    """Derivative of the energy variant's ``K[D_j] += dw_j e + w de dX/dD_j`` (``dw_j = 1/2 dh/dD_j``)."""
     for j in range(n):
-        a = 0.5 * length_rate(fp, s, j) / N
-        b = point_rate(fp, s, f, tube, j)
+        a = dw[j]
+        b = rate[j]
         for i in range(nl):
             dKl[j, i] += a * ge[i] + b * w * gde[i]
         for i in range(n):
-            dKl[j, i] += b * de * 0.5 * length_rate(fp, s, i) / N
+            dKl[j, i] += b * de * dw[i]
 
 
 @njit
