@@ -1,5 +1,5 @@
 """Robots of N >= 2 tubes (docs/ntubes.md): the description, its feasible set and sections, the
-three-tube robot file, and the GVS entry points that refuse N != 2."""
+three-tube robot file, and the GVS kernels' model of N tubes."""
 
 from dataclasses import replace
 
@@ -10,10 +10,8 @@ from conftest import MODELS, TABLE2_Q_B
 import ctr_fmu
 from ctr_fmu import InvalidInputError
 from ctr_fmu.model.description import read_toml, robot_from_dict
-from ctr_fmu.model.environment import SoftSphere
 from ctr_fmu.model.grid import BASE_STEPS, base_steps, default_steps
 from ctr_fmu.model.robot import check_sections, q_b_names, section_expressions, section_lengths, section_names, validate_q_b
-from ctr_fmu.statics.contact import forward_in_contact
 from ctr_fmu.statics.solve import static_model
 
 Q3 = np.array([0.02, 0.04, 0.08, 0.3, -0.2, 0.5])  # the three-tube file's nominal insertion, rotated
@@ -111,24 +109,20 @@ def test_discretisation_of_six_sections(three):
         ctr_fmu.Robot(tubes=three.tubes[:1])
 
 
-def _entry_points(three):
-    q = Q3
-    return {
-        "static_model": lambda: static_model(three, "local", "energy", None),
-        "forward": lambda: ctr_fmu.forward(three, q, [0.0, 0.0, 0.1]),
-        "estimate": lambda: ctr_fmu.estimate(three, q, np.zeros(6)),
-        "EstimatorTracker": lambda: ctr_fmu.EstimatorTracker(three).step(q, np.zeros(6)),
-        "inverse_kinematics": lambda: ctr_fmu.inverse_kinematics(three, [0.2, 0.0, 0.02]),
-        "follow": lambda: ctr_fmu.follow(three, np.array([q, q + 1e-3 * np.r_[1, 1, 1, 0, 0, 0]])),
-        "forward_in_contact": lambda: forward_in_contact(three, q, SoftSphere((0.25, 0.0, 0.0), 0.01, (100.0,))),
-    }
+def test_the_gvs_kernels_take_three_tubes(three):
+    """The kernels' model builds for N tubes (docs/ntubes.md §5; the solvers above it still take two)."""
+    model = static_model(three, "local", "energy", None)
+    assert model.nq == 78 and model.arrays.n_act == 6 and model.arrays.n_shape == 72
+    q = np.concatenate([Q3, np.zeros(72)])
+    assert np.isfinite(model.residual(q, np.array([0.0, 0.0, 0.1]))).all()
 
 
-@pytest.mark.parametrize("name", list(_entry_points(None)))
-def test_gvs_entry_points_refuse_other_than_two_tubes(three, name):
+def test_more_tubes_than_the_kernels_hold_are_refused(three):
+    tubes = tuple(replace(three.tubes[0], name=f"t{j}", length=0.1 + 0.02 * j, outer_radius=3e-3 - 0.3e-3 * j,
+                          inner_radius=2.8e-3 - 0.3e-3 * j) for j in range(7))
     with pytest.raises(InvalidInputError) as err:
-        _entry_points(three)[name]()
-    assert err.value.field == "robot.tubes" and "the GVS model of this version handles 2" in str(err.value)
+        ctr_fmu.Robot(tubes=tubes)
+    assert err.value.field == "robot.tubes" and "2 to 6 tubes" in str(err.value)
 
 
 def test_two_tube_robot_still_builds_the_gvs_model(robot):
