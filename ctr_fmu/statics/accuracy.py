@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._kernels.layout import BLOCK_SECTION, BLOCK_WIDTH, model_arrays
+from .._kernels.layout import model_arrays
 from ..errors import InvalidInputError
 from ..model.grid import minimum_steps
 from ..model.robot import MAX_BASIS_ORDER, MAX_STEPS, Robot
@@ -98,12 +98,13 @@ def embed_shape(q_s: np.ndarray, coarse: Robot, fine: Robot) -> np.ndarray:
     a, b = model_arrays(coarse), model_arrays(fine)
     mc = [k + 1 for k in coarse.discretisation.basis_order]
     mf = [k + 1 for k in fine.discretisation.basis_order]
-    out = np.zeros(b.nq - 4)
+    nb = b.n_act
+    out = np.zeros(b.nq - nb)
     for blk, (sa, sb) in enumerate(zip(a.block_slices, b.block_slices)):
-        s = BLOCK_SECTION[blk]
-        for mode in range(BLOCK_WIDTH[blk]):
-            src = sa.start - 4 + mode * mc[s]
-            dst = sb.start - 4 + mode * mf[s]
+        s = b.block_sections[blk]
+        for mode in range(b.block_widths[blk]):
+            src = sa.start - nb + mode * mc[s]
+            dst = sb.start - nb + mode * mf[s]
             out[dst:dst + mc[s]] = q_s[src:src + mc[s]]
     return out
 

@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._kernels.bases import evaluate as evaluate_basis
-from .._kernels.layout import B13, B24, FP_C, FP_S, model_arrays
+from .._kernels.layout import FP_C, FP_S, model_arrays, section_ends
 from ..errors import check_solver_limits, check_vector
 from ..model.robot import Robot, validate_q_b
 from . import newton
@@ -30,41 +30,46 @@ MIN_RAMP_STEP = 1.0 / 4096
 def _fit(robot: Robot, block: int, X: np.ndarray, w: np.ndarray, target: np.ndarray) -> np.ndarray:
     """Least-squares coefficients of ``target(X)`` in block ``block``'s basis (L2 projection)."""
     a = model_arrays(robot)
-    order = robot.discretisation.basis_order[2 if block == B13 else 3]
+    order = robot.discretisation.basis_order[a.block_sections[block]]
     phi = evaluate_basis(robot.discretisation.basis, X, a.fp[FP_C + block], a.fp[FP_S + block], order)[0]
     sw = np.sqrt(w)  # least squares on the weighted values, not the normal equations: the Gram matrix
     return np.linalg.lstsq(sw[:, None] * phi, sw * target, rcond=None)[0]  # of a high-order basis is singular
 
 
 def unloaded_guess(robot: Robot, q_b: np.ndarray) -> np.ndarray:
-    """Shape coordinates of the torsion-free unloaded state (docs/model.md §6.5): the backbone bends with the
-    stiffness-weighted precurvature ``(EI1 k1o + EI2 R_x(a2 - a1) k2o)/(EI1 + EI2)`` in S3 and with
-    ``k2o`` in S4; torsions and relative twist rates are zero. Exact for planar linear precurvature.
+    """Shape coordinates of the torsion-free unloaded state (docs/model.md §6.5): in each exterior
+    section of backbone p the backbone bends with the stiffness-weighted precurvature of the tubes in
+    it, ``sum_t EIt R_x(at - ap) kto / sum_t EIt`` (two tubes: ``(EI1 k1o + EI2 R_x(a2 - a1) k2o)/(EI1 +
+    EI2)`` in S3, ``k2o`` in S4); torsions and relative twist rates are zero. Exact for planar linear
+    precurvature.
     """
     a = model_arrays(robot)
-    D1, D2, a1, a2 = q_b
-    L1, L2 = robot.outer.length, robot.inner.length
-    dD = D2 - D1
-    EI1, EI2 = robot.outer.bending_stiffness, robot.inner.bending_stiffness
-    q_s = np.zeros(a.nq - 4)
+    n = robot.n_tubes
+    D, alpha = np.asarray(q_b[:n], dtype=float), np.asarray(q_b[n:], dtype=float)
+    lengths = [t.length for t in robot.tubes]
+    q_s = np.zeros(a.nq - a.n_act)
     gx, gw = np.polynomial.legendre.leggauss(12)
-
-    def nodes(lo, hi):
-        return 0.5 * (hi - lo) * (gx + 1.0) + lo, 0.5 * (hi - lo) * gw
-
-    X1, w1 = nodes(D1, L1)
-    k1 = robot.outer.precurvature.vector(X1)
-    k2 = robot.inner.precurvature.vector(X1 + dD)
-    c, s = np.cos(a2 - a1), np.sin(a2 - a1)
-    k2r = np.stack([c * k2[:, 0] - s * k2[:, 1], s * k2[:, 0] + c * k2[:, 1]], axis=1)
-    kb = (EI1 * k1 + EI2 * k2r) / (EI1 + EI2)
-    X4, w4 = nodes(L1 + dD, L2)
-    k4 = robot.inner.precurvature.vector(X4)
-    for block, X, w, target in ((B13, X1, w1, kb), (B24, X4, w4, k4)):
+    first_block = {}
+    for blk, sec in enumerate(a.block_sections):
+        first_block.setdefault(sec, blk)
+    for sec in range(n, 2 * n):
+        p = sec - n  # the backbone, 0-based
+        start, end = (c[0] + c[1:] @ D for c in section_ends(n, sec, lengths))
+        x = 0.5 * (end - start) * (gx + 1.0) + start  # spatial arc length from the orifice
+        w = 0.5 * (end - start) * gw
+        stiff = [robot.tubes[t].bending_stiffness for t in range(p, n)]
+        kb = np.zeros((x.size, 2))
+        for t, EI in zip(range(p, n), stiff):
+            k = robot.tubes[t].precurvature.vector(x + D[t])
+            c, s = np.cos(alpha[t] - alpha[p]), np.sin(alpha[t] - alpha[p])
+            kb += EI * np.stack([c * k[:, 0] - s * k[:, 1], s * k[:, 0] + c * k[:, 1]], axis=1)
+        kb /= sum(stiff)
+        block = first_block[sec]
         sl = a.block_slices[block]
         m = (sl.stop - sl.start) // 3
         for mode in (1, 2):
-            q_s[sl.start - 4 + mode * m: sl.start - 4 + (mode + 1) * m] = _fit(robot, block, X, w, target[:, mode - 1])
+            lo = sl.start - a.n_act + mode * m
+            q_s[lo:lo + m] = _fit(robot, block, x + D[p], w, kb[:, mode - 1])
     return q_s
 
 
