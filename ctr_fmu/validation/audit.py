@@ -33,7 +33,7 @@ from ..statics.solve import stiffness_scale
 __all__ = ["Audit", "BALANCE_ATOL", "Check", "MISFIT_ATOL", "SAME_STATE", "SHAPE_TOL", "TIP_ATOL",
            "audit_equilibrium", "audit_estimate", "audit_inverse", "fresh_model", "reading_misfit"]
 
-SHAPE_TOL = 1e-9  # shape rows / (EI1 + EI2): ten times the solvers' default tolerance
+SHAPE_TOL = 1e-9  # shape rows / (EI1 + ... + EIN): ten times the solvers' default tolerance
 TAU_RTOL, TAU_ATOL = 1e-8, 1e-12  # base loads against the re-evaluated residual (N, N m)
 TIP_ATOL = 1e-12  # m: reported tip position against the re-evaluated kinematics
 BALANCE_ATOL = 1e-9  # N m: axial moment balance tau_a1 + tau_a2 + (r_tip x f) . e_x
@@ -100,9 +100,9 @@ def audit_equilibrium(eq: Equilibrium) -> Audit:
     """Check a converged equilibrium against the model, re-evaluated from ``eq.q`` and ``eq.tip_force``.
 
     Independent of the solver: a fresh :class:`StaticModel` evaluates the residual and tip frame.
-    Checks: the shape rows vanish (``|R_s| / (EI1 + EI2) <= SHAPE_TOL``); ``tau_b`` equals
-    ``[-R0, -R1, R2, R3]``; the tip position equals the re-evaluated one; without gravity, the
-    base torques balance the tip force's axial moment, ``tau_a1 + tau_a2 = -(r_tip x f) . e_x``
+    Checks: the shape rows vanish (``|R_s| / (EI1 + ... + EIN) <= SHAPE_TOL``); ``tau_b`` equals
+    ``[-R_0..-R_(N-1), R_N..R_(2N-1)]``; the tip position equals the re-evaluated one; without gravity,
+    the base torques balance the tip force's axial moment, ``sum_j tau_aj = -(r_tip x f) . e_x``
     (``f`` spatial, rotated with the re-evaluated tip frame for a follower load), a statics fact
     that holds for any correct residual.
     """
@@ -111,20 +111,21 @@ def audit_equilibrium(eq: Equilibrium) -> Audit:
     model = fresh_model(eq)
     ev = model.evaluate(eq.q, eq.tip_force)
     R = ev.R
-    shape = float(np.linalg.norm(R[4:])) / stiffness_scale(eq.robot)
-    tau = np.array([-R[0], -R[1], R[2], R[3]])
+    n = eq.robot.n_tubes
+    shape = float(np.linalg.norm(R[2 * n:])) / stiffness_scale(eq.robot)
+    tau = np.concatenate([-R[:n], R[n:2 * n]])
     tau_err = float(np.max(np.abs(eq.tau_b - tau) / (TAU_ATOL + TAU_RTOL * np.abs(tau))))
     tip = ev.g_tip[:3, 3]
     checks = [
-        Check("shape rows vanish (|R_s|/(EI1+EI2))", shape, SHAPE_TOL),
+        Check("shape rows vanish (|R_s|/(EI1+...+EIN))", shape, SHAPE_TOL),
         Check("tau_b equals the re-evaluated base rows (error / (atol + rtol |tau|))", tau_err, 1.0),
         Check("tip position equals the re-evaluated kinematics (m)", float(np.linalg.norm(eq.tip_position - tip)),
               TIP_ATOL + 1e-12 * float(np.linalg.norm(tip))),
     ]
     if not eq.gravity.any():
         f = eq.tip_force if eq.frame == "spatial" else ev.g_tip[:3, :3] @ eq.tip_force
-        balance = abs(tau[2] + tau[3] + np.cross(tip, f)[0])
-        checks.append(Check("tau_a1 + tau_a2 balances the axial moment of the tip force (N m)", float(balance),
+        balance = abs(tau[n:].sum() + np.cross(tip, f)[0])
+        checks.append(Check("the sum of the tau_aj balances the axial moment of the tip force (N m)", float(balance),
                             BALANCE_ATOL))
     return Audit(tuple(checks))
 
@@ -132,12 +133,13 @@ def audit_equilibrium(eq: Equilibrium) -> Audit:
 def reading_misfit(eq: Equilibrium, readings, reading_std) -> float:
     """``|(tau_b(eq) - readings) / reading_std|`` with ``tau_b`` re-evaluated by a fresh model."""
     R = fresh_model(eq).residual(eq.q, eq.tip_force)
-    tau = np.array([-R[0], -R[1], R[2], R[3]])
+    n = eq.robot.n_tubes
+    tau = np.concatenate([-R[:n], R[n:2 * n]])
     return float(np.linalg.norm((tau - np.asarray(readings, dtype=float)) / np.asarray(reading_std, dtype=float)))
 
 
 def audit_estimate(est: Estimate, readings, true_force=None) -> Audit:
-    """Check that a converged ``lm`` estimate explains ``readings`` (the four measured base loads).
+    """Check that a converged ``lm`` estimate explains ``readings`` (the 2N measured base loads).
 
     Independent of the estimator: its equilibrium is audited by :func:`audit_equilibrium` (fresh
     model); the base loads re-evaluated there must fit the readings within the reported misfit
@@ -237,8 +239,8 @@ def audit_discretisation_error(err: DiscretisationError, eq: Equilibrium) -> Aud
         return audit + Audit((), ("precurvature with a kink inside a section: no factor-3 claim",))
     finer = again.refined
     truth = {"tip_position_m": float(np.linalg.norm(finer.tip_position - eq.tip_position)),
-             "tau_D_N": float(np.abs(finer.tau_b[:2] - eq.tau_b[:2]).max()),
-             "tau_a_Nm": float(np.abs(finer.tau_b[2:] - eq.tau_b[2:]).max())}
+             "tau_D_N": float(np.abs(finer.tau_b[:eq.robot.n_tubes] - eq.tau_b[:eq.robot.n_tubes]).max()),
+             "tau_a_Nm": float(np.abs(finer.tau_b[eq.robot.n_tubes:] - eq.tau_b[eq.robot.n_tubes:]).max())}
     estimate = {"tip_position_m": err.tip_position_m, "tau_D_N": float(err.tau_D_N.max()),
                 "tau_a_Nm": float(err.tau_a_Nm.max())}
     checks = []

@@ -48,7 +48,7 @@ from .audit import audit_discretisation_error, audit_equilibrium, audit_estimate
 __all__ = ["CALLS", "CallRecord", "CaseResult", "ESTIMATE_MAX_TIME", "FORCE_RANGE", "FORWARD_MAX_TIME",
            "IK_MAX_TIME", "MAX_CURVATURE", "OUTCOMES", "classify", "command", "draw_q_b", "draw_robot",
            "draw_state", "main", "reason_class", "report", "rng_draws", "run_campaign", "run_case",
-           "summarise", "warm_up"]
+           "summarise", "TUBE_COUNTS", "warm_up"]
 
 CALLS = ("forward", "discretisation_error", "estimate", "inverse_kinematics")
 OUTCOMES = ("ok", "reported", "unflagged_wrong", "exception")
@@ -58,24 +58,36 @@ FORWARD_MAX_TIME = 20.0  # s
 ESTIMATE_MAX_TIME = 30.0  # s
 IK_MAX_TIME = 60.0  # s
 BASES = ("monomial", "legendre")
+TUBE_COUNTS = (2, 3, 4)
 ORDERS = (1, 2, 3, 4, 5, 6)
 WARM_UP_SEED, WARM_UP_CASES = 0, 2  # cases run (and discarded) by every process before timing
 
 
 def draw_robot(uniform, choice) -> Robot:
-    """A random valid two-tube robot; ``uniform(lo, hi)`` and ``choice(options)`` supply the draws.
+    """A random valid robot of N tubes, N drawn from :data:`TUBE_COUNTS`; ``uniform(lo, hi)`` and
+    ``choice(options)`` supply the draws.
 
-    Outer radius 0.8-1.5 mm, walls 0.1-0.3 mm, clearance 0.01-0.1 mm, inner tube hollow up to 60 %
-    of its radius or solid, outer length 0.1-0.3 m, inner tube 0.05-0.15 m longer, E 40-80 GPa
-    (G = E / 2.6, NiTi density), precurvature ``k0 + k1 s`` with ``0 <= k0 <= 12 1/m``,
-    ``|k1| L <= 12 1/m``, straight for the first 0 or 30 % of the tube, in a random bending plane.
+    Two tubes: outer radius 0.8-1.5 mm, walls 0.1-0.3 mm, clearance 0.01-0.1 mm, inner tube hollow
+    up to 60 % of its radius or solid, outer length 0.1-0.3 m, inner tube 0.05-0.15 m longer. Each
+    further tube nests inside the last one drawn (clearance 0.01-0.1 mm, wall 0.1-0.2 mm, the
+    innermost solid or hollow as above; the outer radius is drawn 0.35 mm larger per extra tube) and
+    is 0.03-0.1 m longer. E 40-80 GPa (G = E / 2.6, NiTi density), precurvature ``k0 + k1 s`` with
+    ``0 <= k0 <= 12 1/m``, ``|k1| L <= 12 1/m``, straight for the first 0 or 30 % of the tube, in a
+    random bending plane.
     """
-    ro1 = uniform(0.8e-3, 1.5e-3)
-    ri1 = ro1 - uniform(0.1e-3, 0.3e-3)
-    ro2 = ri1 - uniform(0.01e-3, 0.1e-3)
-    ri2 = uniform(0.0, 0.6) * ro2
-    L1 = uniform(0.1, 0.3)
-    L2 = L1 + uniform(0.05, 0.15)
+    n = choice(TUBE_COUNTS)
+    extra = (n - 2) * 0.35e-3
+    ro, ri = [uniform(0.8e-3 + extra, 1.5e-3 + extra)], []
+    ri.append(ro[0] - uniform(0.1e-3, 0.3e-3))
+    for _ in range(n - 2):
+        ro.append(ri[-1] - uniform(0.01e-3, 0.1e-3))
+        ri.append(ro[-1] - uniform(0.1e-3, 0.2e-3))
+    ro.append(ri[-1] - uniform(0.01e-3, 0.1e-3))
+    ri.append(uniform(0.0, 0.6) * ro[-1])
+    lengths = [uniform(0.1, 0.3)]
+    lengths.append(lengths[0] + uniform(0.05, 0.15))
+    for _ in range(n - 2):
+        lengths.append(lengths[-1] + uniform(0.03, 0.1))
     E = uniform(40e9, 80e9)
 
     def tube(name, L, ri, ro):
@@ -85,16 +97,18 @@ def draw_robot(uniform, choice) -> Robot:
                           plane_angle=uniform(-pi, pi))
         return Tube(name, L, ri, ro, E, E / 2.6, 6450.0, pc)
 
-    return Robot(tubes=(tube("outer", L1, ri1, ro1), tube("inner", L2, ri2, ro2)))
+    names = ("outer", "inner") if n == 2 else tuple(f"tube{j + 1}" for j in range(n))
+    return Robot(tubes=tuple(tube(name, L, a, b) for name, L, a, b in zip(names, lengths, ri, ro)))
 
 
 def draw_q_b(robot: Robot, uniform) -> np.ndarray:
-    """Random feasible base kinematics: D1 in [10 mm, L1 / 2], D2 - D1 in [5, 50] mm with at least
-    10 mm of the inner tube protruding, rotations in [-pi, pi]."""
-    L1, L2 = robot.outer.length, robot.inner.length
-    D1 = uniform(0.01, 0.5 * L1)
-    dD = uniform(0.005, min(0.05, L2 - L1 - 0.01))
-    return np.array([D1, D1 + dD, uniform(-pi, pi), uniform(-pi, pi)])
+    """Random feasible base kinematics: D1 in [10 mm, L1 / 2], each D(j+1) - Dj in [5, 50] mm with at
+    least 10 mm of tube j+1 protruding from tube j, rotations in [-pi, pi]."""
+    L = [t.length for t in robot.tubes]
+    D = [uniform(0.01, 0.5 * L[0])]
+    for j in range(1, len(L)):
+        D.append(D[-1] + uniform(0.005, min(0.05, L[j] - L[j - 1] - 0.01)))
+    return np.array(D + [uniform(-pi, pi) for _ in L])
 
 
 def draw_state(uniform, choice):
