@@ -2,16 +2,12 @@
 reads outputs in initialisation mode, a Jacobi master, OSP libcosim with the SSP system file."""
 
 import dataclasses
-import hashlib
 import json
 import os
 import re
 import subprocess
 import sys
-import venv
 import zipfile
-from importlib import metadata
-from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
@@ -76,30 +72,6 @@ def _check_runs(seen: dict) -> None:
     estimator = seen["units"]["estimator"]["rows"]
     assert np.abs(np.array([estimator[f"tip_force_{c}_N"][-1] for c in "xyz"]) - FORCE).max() < 1e-6
     assert seen["units"]["environment"]["rows"]["tip_force_z_N"][-1] > 0.0
-
-
-@pytest.fixture(scope="module")
-def bare_python(fmu_dir):
-    """A venv with only what the FMU's requirements.txt names, and fmpy: no ctr-fmu. Kept in the
-    pytest cache, keyed by the requirements; the test is skipped only if pip cannot install them."""
-    with zipfile.ZipFile(fmu_dir / FMU_FILES["estimator"]) as z:
-        requirements = z.read("resources/requirements.txt").decode()
-    requirements += f"fmpy=={metadata.version('fmpy')}\n"
-    key = hashlib.sha256((sys.version + requirements).encode()).hexdigest()[:12]
-    root = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "ctr-fmu" / f"test-venv-{key}"
-    python = root / "bin" / "python"
-    if not (root / "installed").is_file():
-        try:
-            venv.create(root, with_pip=True, clear=True)
-        except (OSError, subprocess.CalledProcessError) as exc:
-            pytest.skip(f"cannot create a venv with pip here: {exc}")
-        (root / "requirements.txt").write_text(requirements)
-        done = subprocess.run([str(python), "-m", "pip", "install", "-q", "-r", str(root / "requirements.txt")],
-                              capture_output=True, text=True, timeout=1800)
-        if done.returncode != 0:
-            pytest.skip(f"cannot install the FMU's requirements in a fresh venv: {done.stderr[-500:]}")
-        (root / "installed").write_text(requirements)
-    return python
 
 
 def test_fmus_run_in_a_fresh_venv_without_ctr_fmu_on_their_shipped_cache(fmu_dir, bare_python, robot):

@@ -1,7 +1,8 @@
 """Command line of the co-simulation: ``ctr-fmu build-fmu``, ``ctr-fmu build-ssp`` and ``ctr-fmu cosim``.
 
 ``build-fmu`` writes ``CtrEstimator.fmu``, ``CtrRobot.fmu``, ``CtrContactRobot.fmu`` or
-``CtrEnvironment.fmu``; ``build-ssp`` writes the scenario's system as an SSP 1.0 archive
+``CtrEnvironment.fmu``, FMI 2.0 or (``--fmi-version 3``) FMI 3.0 (:mod:`ctr_fmu.cosim.fmubuild`);
+``build-ssp`` writes the scenario's system as an SSP 1.0 archive
 (:mod:`ctr_fmu.cosim.ssp`). ``cosim`` runs a scenario file
 (``models/scenario-palpate.toml``): the robot unit, the soft sphere and the estimator unit under
 the :class:`~ctr_fmu.cosim.master.Master`, streaming every logged signal to a CSV (and the faults
@@ -235,9 +236,10 @@ def _reported(command):
 @_reported
 def cmd_build_fmu(args) -> int:
     """ctr-fmu build-fmu: write the FMU and print its path."""
-    from ..cosim.fmu import build_fmu
+    from ..cosim.fmubuild import build_fmu
 
-    path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples, field_degree=args.field_degree)
+    path = build_fmu(args.unit, args.robot, args.out, shape_samples=args.shape_samples, field_degree=args.field_degree,
+                     fmi_version=args.fmi_version)
     print(path)
     return 0
 
@@ -294,8 +296,8 @@ def cmd_cosim(args) -> int:
 
 def add_parsers(subparsers) -> None:
     """Register ``build-fmu``, ``build-ssp`` and ``cosim`` on the ``ctr-fmu`` argument parser's subparsers."""
-    p = subparsers.add_parser("build-fmu", help="build the estimator, robot or contact-robot unit as an FMI 2.0 "
-                                                "co-simulation FMU")
+    p = subparsers.add_parser("build-fmu", help="build the estimator, robot, contact-robot or environment unit as an "
+                                                "FMI 2.0 (default) or FMI 3.0 co-simulation FMU")
     p.add_argument("--unit", choices=("estimator", "robot", "contact", "environment"), required=True,
                    help="contact: the robot pressing on a soft sphere (sphere, noise and start are parameters); "
                         "environment: the soft sphere alone")
@@ -304,6 +306,9 @@ def add_parsers(subparsers) -> None:
     p.add_argument("--shape-samples", type=int, default=50, help="backbone samples per coordinate (default: 50)")
     p.add_argument("--field-degree", type=int, default=3,
                    help="contact unit: number of coefficients a_1..a_n of the sphere's force polynomial (default: 3)")
+    p.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                   help="2: FMI 2.0 (pythonfmu), the shape as 3 x n scalars shape_{x,y,z}_m[i]; 3: FMI 3.0 (pythonfmu3), "
+                        "the shape as one Float64 array shape_m of n x 3 (default: 2)")
     p.set_defaults(func=cmd_build_fmu)
 
     p = subparsers.add_parser("build-ssp", help="write the scenario's system (robot, soft sphere, estimator) as an "

@@ -31,8 +31,9 @@ good state.
 
 :class:`Component` runs a unit in-process behind the method names and the FMI 2 co-simulation call
 sequence of fmpy's ``FMU2Slave``, so that a master written for fmpy drives it unchanged; the FMU
-(:mod:`ctr_fmu.cosim.fmu`) runs the same unit behind pythonfmu, which is why both give identical
-numbers.
+(:mod:`ctr_fmu.cosim.fmu`) runs the same unit behind pythonfmu, and the FMI 3 FMU
+(:mod:`ctr_fmu.cosim.fmu3`) behind pythonfmu3, which is why all three give identical numbers.
+:func:`fmu_unit` makes the unit of each FMU.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ from .variables import (
 )
 
 __all__ = ["Component", "ContactRobotUnit", "EnvironmentUnit", "EstimatorUnit", "LOG_CATEGORIES",
-           "RobotUnit", "STATUS_LABELS", "StepFailure", "Unit"]
+           "RobotUnit", "STATUS_LABELS", "StepFailure", "UNIT_DESCRIPTIONS", "Unit", "fmu_unit"]
 
 OK, WARNING, DISCARD, ERROR, FATAL = range(5)  # fmi2Status
 STATUS_LABELS = ("OK", "WARNING", "DISCARD", "ERROR", "FATAL")
@@ -399,6 +400,30 @@ class ContactRobotUnit(Unit):
         self.last = eq
         return (self.readings(eq.tau_b) + list(x[:4]) + eq.tip_position.tolist() + eq.tip_force.tolist()
                 + [True, eq.residual_norm])
+
+
+UNIT_DESCRIPTIONS = {  # the description of each unit's FMU (FMI 2 and FMI 3)
+    "estimator": "CTR shape and tip-force estimation from actuation readings (ctr-fmu, GVS model)",
+    "robot": "CTR forward statics: base loads, tip and shape from base kinematics and tip force (ctr-fmu)",
+    "contact": "CTR in contact with a soft sphere: base-load readings, tip and contact force from base kinematics (ctr-fmu)",
+    "environment": "Soft sphere (seed eqs. 18-20): contact force and penetration from the tip position (ctr-fmu)",
+}
+
+
+def fmu_unit(kind: str, robot_file="table1.toml", shape_samples: int = 50, field_degree: int = 3, resources=None) -> Unit:
+    """The unit an FMU of ``kind`` (a key of :data:`UNIT_DESCRIPTIONS`) runs, with the table's start
+    values; the sphere of the contact robot and the environment (``field_degree`` coefficients) is
+    a placeholder their parameters replace."""
+    sphere = SoftSphere(centre=(0.1, 0.15, 0.0), radius=0.025, coefficients=(0.0,) * field_degree)
+    if kind == "estimator":
+        return EstimatorUnit(robot_file, shape_samples, resources=resources)
+    if kind == "robot":
+        return RobotUnit(robot_file, shape_samples, resources=resources)
+    if kind == "contact":
+        return ContactRobotUnit(robot_file, sphere, resources=resources)
+    if kind == "environment":
+        return EnvironmentUnit(sphere, resources=resources)
+    raise ValueError(f"unit = {kind!r}: must be one of {tuple(UNIT_DESCRIPTIONS)}")
 
 
 def _call_exception(function: str, status: int) -> Exception:

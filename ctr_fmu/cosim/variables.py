@@ -3,7 +3,9 @@
 A :class:`VariableTable` lists a unit's variables (name, type, causality, variability, start, unit,
 description) in value-reference order: the variable at index ``i`` has value reference ``i`` in the
 in-process component (:mod:`ctr_fmu.cosim.components`) and in the FMU's modelDescription.xml
-(:mod:`ctr_fmu.cosim.fmu`), which are both generated from it, so the two faces cannot disagree.
+(:mod:`ctr_fmu.cosim.fmu`), which are both generated from it, so the two faces cannot disagree. The
+FMI 3 FMU (:mod:`ctr_fmu.cosim.fmu3`) is generated from it too, with the independent ``time`` first
+and the shape scalars as one array (:func:`ctr_fmu.cosim.fmu3.fmi3_layout`).
 
 Names carry their SI unit (``D1_m``, ``tau_a1_Nm``); the ``unit`` field repeats it in FMI's notation
 (``"N.m"``). FMI 2 rules enforced here: inputs and outputs of type Real are ``continuous``, all other
@@ -16,11 +18,15 @@ from dataclasses import dataclass, field
 
 from ..estimation.readings import DEFAULT_READING_STD
 
-__all__ = ["CAUSALITIES", "Q_B", "Q_B_START", "READING_STD", "TAU_B", "TIP_FORCE", "TIP_POSITION", "TYPES",
+__all__ = ["BASE_UNITS", "CAUSALITIES", "Q_B", "Q_B_START", "READING_STD", "TAU_B", "TIP_FORCE", "TIP_POSITION", "TYPES",
            "Variable", "VariableTable", "contact_robot_table", "environment_table", "estimator_table",
            "robot_table", "shape_names", "signal_variables"]
 
 TYPES = ("Real", "Integer", "Boolean", "String")
+# the SI base-unit exponents of the units the tables use (the <BaseUnit> of their FMI unit definitions)
+BASE_UNITS = {"s": {"s": "1"}, "m": {"m": "1"}, "rad": {"rad": "1"}, "N": {"kg": "1", "m": "1", "s": "-2"},
+              "N.m": {"kg": "1", "m": "2", "s": "-2"}, "N/m": {"kg": "1", "s": "-2"}}
+BASE_UNITS |= {f"N/m{i}": {"kg": "1", "m": str(1 - i), "s": "-2"} for i in range(2, 10)}  # force-field coefficients
 CAUSALITIES = ("parameter", "input", "output")
 
 
