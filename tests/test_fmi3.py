@@ -56,7 +56,10 @@ def test_model_description_is_the_fmi2_table_with_time_and_the_shape_array(fmu3_
     md3 = read_model_description(str(fmu3_dir / FILES[unit]), validate_model_structure=True)
     md2 = read_model_description(str(fmu_dir / FILES[unit]), validate_model_structure=True)
     assert md3.fmiVersion == "3.0" and md2.fmiVersion == "2.0"
-    assert md3.coSimulation.modelIdentifier == md2.coSimulation.modelIdentifier
+    capabilities = ("modelIdentifier", "canHandleVariableCommunicationStepSize", "needsExecutionTool",
+                    "canBeInstantiatedOnlyOncePerProcess", "canGetAndSetFMUstate")
+    assert [getattr(md3.coSimulation, a) for a in capabilities] == [getattr(md2.coSimulation, a) for a in capabilities]
+    assert md3.description == md2.description and md3.author == md2.author == "ctr-fmu"
     v3 = md3.modelVariables
     assert (v3[0].name, v3[0].causality, v3[0].type, v3[0].unit, v3[0].valueReference) == ("time", "independent", "Float64",
                                                                                             "s", 0)
@@ -179,8 +182,8 @@ class _Run:
 
     def set(self, name, value):
         kind = {"Real": "Float64", "Float64": "Float64", "String": "String"}[self.md_type(name)]
-        if kind == "String":
-            self.fmu.setString([self.vr[name]], [value.encode()])
+        if kind == "String":  # fmpy encodes
+            self.fmu.setString([self.vr[name]], [value])
         elif self.version == 3:
             self.fmu.setFloat64([self.vr[name]], [value])
         else:
@@ -229,6 +232,8 @@ def _faulty_robot_run(path, tmp_path):
     seen |= {"recovered": run.step(0.02), "recovered_converged": run.converged()}
     run.set("D1_m", 0.25)
     seen |= {"out_of_range": run.step(0.03), "lines": run.lines}
+    if run.version == 3:
+        seen["time_s"] = run.get(["time"])
     run.close()
     return seen
 
@@ -239,6 +244,7 @@ def test_bad_inputs_fail_as_in_fmi2(fmu3_dir, fmu_dir, tmp_path):
     the outputs and every log line are the FMI 2 unit's."""
     seen3 = _faulty_robot_run(fmu3_dir / FILES["robot"], tmp_path)
     seen2 = _faulty_robot_run(fmu_dir / FILES["robot"], tmp_path)
+    assert seen3.pop("time_s") == [0.03]  # the end of the last completed step (the one from 0.02 s)
     assert (seen3["first"], seen3["nan"], seen3["recovered"], seen3["out_of_range"]) == (0, 2, 0, 2)
     assert seen3["held"] == seen3["good"] and not seen3["nan_converged"] and seen3["recovered_converged"]
     messages = [m for _, m in seen3["lines"]]
