@@ -2,6 +2,9 @@
 by fmpy.simulate_fmu with the shape as one Float64 array, equal to the FMI 2.0 units under the same
 inputs, failing as they fail, and as self-contained as they are."""
 
+import json
+import os
+import subprocess
 import sys
 import zipfile
 
@@ -300,6 +303,32 @@ def test_fmi3_fmus_run_in_a_fresh_venv_without_ctr_fmu(fmu3_dir, bare_python, ro
     seen = _run_fmus(bare_python, fmu3_dir, robot)
     assert not seen["ctr_fmu_findable"]
     _check_runs(seen)
+
+
+# simulate_fmu on each FMU in turn, each extracted to a temporary directory that fmpy removes after the run
+_ONE_AFTER_THE_OTHER = r"""
+import json, sys
+from fmpy import simulate_fmu
+
+tips = []
+for path in sys.argv[1:]:
+    res = simulate_fmu(path, stop_time=0.02, output_interval=0.01, start_values={"frame": "spatial", "tip_force_z_N": 0.05})
+    tips.append([float(res[f"tip_{c}_m"][-1]) for c in "xyz"] + [bool(res["converged"].all())])
+print(json.dumps(tips))
+"""
+
+
+@pytest.mark.parametrize("order", [(2, 3), (3, 2)], ids=["fmi2-then-fmi3", "fmi3-then-fmi2"])
+def test_one_process_runs_an_fmi2_and_an_fmi3_unit_one_after_the_other(fmu3_dir, fmu_dir, order):
+    """Both ship the copy under the same name: the second finds the face module the first did not
+    import in its own extraction, though the first's is gone (the host keeps one module per name)."""
+    dirs = {2: fmu_dir, 3: fmu3_dir}
+    done = subprocess.run([sys.executable, "-c", _ONE_AFTER_THE_OTHER, *(str(dirs[v] / FILES["robot"]) for v in order)],
+                          capture_output=True, text=True, timeout=600,
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"})
+    assert done.returncode == 0, done.stderr[-3000:]
+    first, second = json.loads(done.stdout)
+    assert first == second and first[3] and first[2] != 0.0
 
 
 def test_a_bad_fmi_version_is_refused(tmp_path):
