@@ -338,3 +338,17 @@ def test_a_bad_fmi_version_is_refused(tmp_path):
         build_fmu("robot", MODELS / "table1.toml", tmp_path, fmi_version=4)
     assert ctr_fmu_main(["build-fmu", "--unit", "robot", "--fmi-version", "3", "--robot", str(tmp_path / "none.toml"),
                          "-o", str(tmp_path)]) != 0
+
+
+def test_without_pythonfmu3_the_fmi3_build_says_what_to_install(tmp_path, monkeypatch, capsys):
+    import importlib.util
+
+    from ctr_fmu.cosim import fmubuild
+
+    find_spec = importlib.util.find_spec
+    monkeypatch.setattr(fmubuild.importlib.util, "find_spec", lambda name, *a: None if name == "pythonfmu3" else
+                        find_spec(name, *a))
+    assert ctr_fmu_main(["build-fmu", "--unit", "environment", "--fmi-version", "3", "-o", str(tmp_path)]) == 2
+    assert "FMI 3.0 builds need pythonfmu3: pip install pythonfmu3" in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
