@@ -7,6 +7,7 @@ import argparse
 import json
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from ..errors import InvalidInputError
 from ..model.description import load_robot
 from ..model.shipped import shipped_models
 from ..statics.forward import forward
+from ..validation.cluster import INSTALL_HINT, SchedulerUnavailable, scheduler_executor
 from ..validation.convergence import add_parser as add_convergence_parser
 from ..validation.crossval import add_parser as add_crossval_parser
 from .cosim import add_parsers as add_cosim_parsers
@@ -149,9 +151,13 @@ def cmd_estimate_study(args):
     robot = _robot(args)
     q_b = TABLE2_Q_B if args.d_mm is None else _q_b(args)
     t0 = time.perf_counter()
-    study = run_study(robot, q_b, samples=args.samples, seed=args.seed, force_range=args.force_range_n,
-                      frame=args.frame, noise_n=args.noise_n, lever_arm=args.lever_arm_mm * 1e-3,
-                      executor=None if args.workers != 1 else _Serial())
+    run = partial(run_study, robot, q_b, samples=args.samples, seed=args.seed, force_range=args.force_range_n,
+                  frame=args.frame, noise_n=args.noise_n, lever_arm=args.lever_arm_mm * 1e-3)
+    if args.scheduler is not None:
+        with scheduler_executor(args.scheduler) as executor:
+            study = run(executor=executor)
+    else:
+        study = run(executor=None if args.workers != 1 else _Serial())
     print(report(study))
     print(f"wall time {time.perf_counter() - t0:.1f} s")
     plot(study, args.plot)
@@ -269,7 +275,11 @@ def build_parser():
     p.add_argument("--frame", choices=("local", "spatial"), default="local")
     p.add_argument("--noise-n", type=float, default=0.0, help="Gaussian reading noise on the forces (N)")
     p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
-    p.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run the samples on a Dask cluster: its scheduler's address (tcp://host:port) or scheduler "
+                            f"file ({INSTALL_HINT})")
     p.add_argument("--plot", default="estimate_study.png", metavar="FILE.png")
     p.set_defaults(func=cmd_estimate_study)
 
@@ -317,7 +327,7 @@ def main(argv=None):
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except InvalidInputError as exc:
+    except (InvalidInputError, SchedulerUnavailable) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 

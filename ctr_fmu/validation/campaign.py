@@ -1,6 +1,7 @@
 """A randomised campaign over the public API: do the solvers ever return an unflagged wrong answer?
 
     OMP_NUM_THREADS=1 python -m ctr_fmu.validation.campaign --cases 300 --seed 0 [--workers 2] [--json]
+    python -m ctr_fmu.validation.campaign --cases 300 --seed 0 --scheduler tcp://host:8786   # a Dask cluster
 
 Case ``k`` of seed ``S`` draws, from ``numpy.random.default_rng([S, k])``, a random valid robot
 (radii, wall thickness, clearance, lengths, Young's modulus, precurvature with or without a
@@ -31,7 +32,7 @@ import re
 import sys
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
 from math import pi
 
@@ -44,11 +45,12 @@ from ..statics.accuracy import discretisation_error
 from ..statics.forward import forward
 from ..statics.inverse import inverse_kinematics
 from .audit import audit_discretisation_error, audit_equilibrium, audit_estimate, audit_inverse
+from .cluster import INSTALL_HINT, SchedulerUnavailable, scheduler_executor
 
 __all__ = ["CALLS", "CallRecord", "CaseResult", "ESTIMATE_MAX_TIME", "FORCE_RANGE", "FORWARD_MAX_TIME",
            "IK_MAX_TIME", "MAX_CURVATURE", "OUTCOMES", "classify", "command", "draw_q_b", "draw_robot",
            "draw_state", "main", "reason_class", "report", "rng_draws", "run_campaign", "run_case",
-           "summarise", "warm_up"]
+           "run_warm_case", "summarise", "warm_up"]
 
 CALLS = ("forward", "discretisation_error", "estimate", "inverse_kinematics")
 OUTCOMES = ("ok", "reported", "unflagged_wrong", "exception")
@@ -214,15 +216,32 @@ def warm_up() -> None:
         run_case(WARM_UP_SEED, k)
 
 
-def run_campaign(cases: int, seed: int = 0, workers: int = 1, start: int = 0, progress: bool = False) -> list[CaseResult]:
-    """Cases ``start .. start + cases - 1`` of ``seed``, in-process (``workers=1``) or in a process
-    pool; every process first runs :func:`warm_up`."""
+_warmed = {"done": False}
+
+
+def run_warm_case(seed: int, index: int) -> CaseResult:
+    """:func:`run_case`, after :func:`warm_up` on this process's first call: what a worker of a
+    cluster (``--scheduler``), which has no pool initializer, runs."""
+    if not _warmed["done"]:
+        warm_up()
+        _warmed["done"] = True
+    return run_case(seed, index)
+
+
+def run_campaign(cases: int, seed: int = 0, workers: int = 1, start: int = 0, progress: bool = False,
+                 executor: Executor | None = None) -> list[CaseResult]:
+    """Cases ``start .. start + cases - 1`` of ``seed``, in-process (``workers=1``), in a process
+    pool, or through ``executor`` (e.g. a Dask cluster's, :mod:`ctr_fmu.validation.cluster`; then
+    ``workers`` is ignored); every process first runs :func:`warm_up`. The results do not depend
+    on where the cases ran (only the call times do)."""
     indices = range(start, start + cases)
     results = []
-    if workers <= 1:
+    pool = None
+    if executor is not None:
+        stream = executor.map(run_warm_case, [seed] * cases, indices)
+    elif workers <= 1:
         warm_up()
         stream = (run_case(seed, k) for k in indices)
-        pool = None
     else:
         pool = ProcessPoolExecutor(max_workers=workers, initializer=warm_up)
         stream = pool.map(run_case, [seed] * cases, indices)
@@ -304,15 +323,29 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m ctr_fmu.validation.campaign", description=__doc__.split("\n")[0])
     p.add_argument("--cases", type=int, default=300)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--workers", type=int, default=1, help="processes (1: in this process)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=int, default=1, help="processes (1: in this process)")
+    where.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                       help="run the cases on a Dask cluster: its scheduler's address (tcp://host:port) or scheduler "
+                            f"file ({INSTALL_HINT})")
     p.add_argument("--start", type=int, default=0, help="index of the first case (rerun case K: --cases 1 --start K)")
     p.add_argument("--json", action="store_true", help="machine-readable summary on stdout")
     args = p.parse_args(argv)
     if args.cases < 1 or args.workers < 1 or args.start < 0:
         p.error("--cases and --workers must be >= 1 and --start >= 0")
     t0 = time.perf_counter()
-    results = run_campaign(args.cases, args.seed, args.workers, args.start, progress=True)
+    if args.scheduler is None:
+        results = run_campaign(args.cases, args.seed, args.workers, args.start, progress=True)
+    else:
+        try:
+            with scheduler_executor(args.scheduler) as executor:
+                results = run_campaign(args.cases, args.seed, start=args.start, progress=True, executor=executor)
+        except SchedulerUnavailable as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     summary = summarise(results, args.seed, args.workers, time.perf_counter() - t0)
+    if args.scheduler is not None:
+        summary["scheduler"] = args.scheduler
     if args.json:
         summary["case_results"] = [asdict(r) for r in results]
         print(json.dumps(summary, indent=1))

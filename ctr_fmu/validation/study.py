@@ -1,8 +1,10 @@
 """The seed's Fig. 3 study: random tip forces -> forward solve -> estimate from the base loads.
 
 Samples run through any :class:`concurrent.futures.Executor` (a local process pool by default),
-so a distributed engine's executor (e.g. Dask's ``Client.get_executor()``) runs thousands of
-samples unchanged. Each sample is a pure function of its inputs (robot, q_b, force, noise seed).
+so a distributed engine's executor (Dask's ``Client.get_executor()``, which ``ctr-fmu estimate-study
+--scheduler ADDRESS`` uses: :mod:`ctr_fmu.validation.cluster`) runs thousands of samples unchanged.
+Each sample is a pure function of its inputs (robot, q_b, force, noise seed): the results do not
+depend on where it ran.
 """
 
 from __future__ import annotations
