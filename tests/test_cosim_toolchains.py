@@ -22,7 +22,7 @@ import ctr_fmu
 from ctr_fmu.cli.cosim import load_scenario, scenario_master
 from ctr_fmu.cosim import Component, RobotUnit
 from ctr_fmu.cosim.osp import EXIT_CHECK
-from ctr_fmu.cosim.ssp import palpation_connections
+from ctr_fmu.cosim.ssp import palpation_connections, schema_errors
 
 SCENARIO = MODELS / "scenario-palpate.toml"
 Q_B = [0.04, 0.076, 0.15, -0.05]
@@ -246,6 +246,10 @@ def test_the_ssp_archive_holds_the_system_and_its_fmus(ssp_file):
     assert links == palpation_connections() and ("robot", "readings_D2_m", "estimator", "D2_m") in links
     bound = {(name, p.get("name")) for name, c in components.items() for p in c.iterfind(".//ssv:Parameter", ns)}
     assert {("robot", "frame"), ("estimator", "method"), ("environment", "radius_m"), ("environment", "a3_N_per_m3")} <= bound
+
+
+def test_the_ssp_file_validates_against_the_ssp_schemas(ssp_file):
+    assert schema_errors(ssp_file) == []
 
 
 def _libcosim_run(ssp_file, out=None):

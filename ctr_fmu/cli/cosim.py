@@ -33,8 +33,8 @@ from ..model.description import read_toml
 from ..model.environment import SoftSphere
 from ..model.shipped import shipped_models
 
-__all__ = ["MODELS", "Scenario", "add_parsers", "cmd_build_fmu", "cmd_cosim", "load_faults", "load_scenario",
-           "plot_forces", "scenario_master"]
+__all__ = ["MODELS", "SYSTEMS", "Scenario", "add_parsers", "cmd_build_fmu", "cmd_build_ssp", "cmd_cosim", "load_faults",
+           "load_scenario", "plot_forces", "scenario_master"]
 
 MODELS = shipped_models()
 _TOP_KEYS = {"name", "robot", "step_s", "stop_time_s", "algorithm", "method", "shape_samples", "on_fault",
@@ -242,12 +242,23 @@ def cmd_build_fmu(args) -> int:
     return 0
 
 
+SYSTEMS = ("palpation", "intervention")
+
+
 @_reported
 def cmd_build_ssp(args) -> int:
-    """ctr-fmu build-ssp: write <out>/<name>.ssp (the scenario's system and its three FMUs) and print its path."""
+    """ctr-fmu build-ssp: write <out>/<name>.ssp and print its path: the palpation scenario's system
+    and its three FMUs, or (``--system intervention``) the intervention's closed loop of stage 3
+    (:mod:`ctr_fmu.intervention.system`), after running its stages 1 and 2."""
+    if args.system == "intervention":
+        from ..intervention.system import build_intervention_ssp
+
+        scenario = args.scenario or str(MODELS / "scenario.toml")
+        print(build_intervention_ssp(scenario, args.out, progress=lambda line: print(line, file=sys.stderr)))
+        return 0
     from ..cosim.ssp import build_ssp
 
-    print(build_ssp(load_scenario(args.scenario), args.out))
+    print(build_ssp(load_scenario(args.scenario or str(MODELS / "scenario-palpate.toml")), args.out))
     return 0
 
 
@@ -306,9 +317,14 @@ def add_parsers(subparsers) -> None:
                    help="contact unit: number of coefficients a_1..a_n of the sphere's force polynomial (default: 3)")
     p.set_defaults(func=cmd_build_fmu)
 
-    p = subparsers.add_parser("build-ssp", help="write the scenario's system (robot, soft sphere, estimator) as an "
-                                                "SSP 1.0 archive holding its FMUs")
-    p.add_argument("--scenario", default=str(MODELS / "scenario-palpate.toml"), help="scenario file (TOML)")
+    p = subparsers.add_parser("build-ssp", help="write a system as an SSP 1.0 archive holding its FMUs: the palpation "
+                                                "scenario's (robot, soft sphere, estimator) or the intervention's closed loop")
+    p.add_argument("--system", choices=SYSTEMS, default="palpation",
+                   help="palpation (default): a palpation scenario file; intervention: an intervention scenario file, "
+                        "whose stages 1 and 2 run first (contact robot and estimator FMUs, the controller's parameters)")
+    p.add_argument("--scenario", default=None,
+                   help="scenario file (TOML; default: models/scenario-palpate.toml, or models/scenario.toml for "
+                        "--system intervention)")
     p.add_argument("-o", "--out", default="dist", help="output directory (default: dist)")
     p.set_defaults(func=cmd_build_ssp)
 

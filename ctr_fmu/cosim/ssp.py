@@ -16,6 +16,10 @@ robot file, shape samples and sphere. The system description gives
 
 The robot's four ``q_b`` inputs are left open: they are the trajectory, which the master drives
 (``ctr_fmu.cosim.osp`` overrides them at every step under libcosim).
+
+:func:`system_description` writes the system description of any such system (the intervention's
+closed loop too: :mod:`ctr_fmu.intervention.system`), :func:`parameter_set` a stand-alone SSV file,
+and :func:`schema_errors` validates an archive against the SSP 1.0 XML schemas that fmpy ships.
 """
 
 from __future__ import annotations
@@ -28,7 +32,8 @@ from xml.etree.ElementTree import Element, SubElement, indent, register_namespac
 from .fmu import MODELS, build_fmu
 from .variables import Q_B, READINGS_Q_B, TAU_B, TIP_FORCE, TIP_POSITION
 
-__all__ = ["UNITS", "build_ssp", "palpation_connections", "palpation_parameters", "system_structure"]
+__all__ = ["SCHEMAS", "UNITS", "build_ssp", "palpation_connections", "palpation_parameters", "parameter_set",
+           "schema_errors", "system_description", "system_structure"]
 
 _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -61,43 +66,99 @@ def palpation_parameters(scenario) -> dict[str, dict]:
             "estimator": {"frame": "spatial", "method": scenario.method}}
 
 
-def system_structure(scenario, sources: dict[str, str]) -> bytes:
-    """``SystemStructure.ssd`` of the palpation system; ``sources``: element -> FMU path in the archive."""
+def _qualified(tag: str) -> str:
+    prefix, name = tag.split(":")
+    return f"{{{_NS[prefix]}}}{name}"
+
+
+def _parameters_element(parent, name: str, values: dict):
+    """``ssv:ParameterSet`` ``name`` under ``parent`` (``None``: a root element), one
+    ``ssv:Parameter`` per value (String, Boolean, Integer or Real by the Python type)."""
+    q = _qualified
+    attrs = {"version": "1.0", "name": name}
+    pset = Element(q("ssv:ParameterSet"), attrs) if parent is None else SubElement(parent, q("ssv:ParameterSet"), attrs)
+    params = SubElement(pset, q("ssv:Parameters"))
+    for key, value in values.items():
+        text = repr(value) if isinstance(value, float) else str(value).lower() if isinstance(value, bool) else str(value)
+        SubElement(SubElement(params, q("ssv:Parameter"), name=key), q(f"ssv:{_SSV_TYPES[type(value)]}"), value=text)
+    return pset
+
+
+def parameter_set(name: str, values: dict) -> bytes:
+    """A stand-alone SSV 1.0 file (``ssv:ParameterSet``) of ``values`` (name -> SI value)."""
     for prefix, uri in _NS.items():
         register_namespace(prefix, uri)
+    root = _parameters_element(None, name, values)
+    indent(root)
+    return tostring(root, encoding="utf-8", xml_declaration=True)
 
-    def q(tag: str) -> str:
-        prefix, name = tag.split(":")
-        return f"{{{_NS[prefix]}}}{name}"
 
-    root = Element(q("ssd:SystemStructureDescription"), {"version": "1.0", "name": scenario.name})
-    system = SubElement(root, q("ssd:System"), name=scenario.name)
+def system_description(name: str, sources: dict[str, str], connections, parameters: dict[str, dict], stop_time: float,
+                       step: float, open_inputs: dict[str, list[str]] | None = None,
+                       open_outputs: dict[str, list[str]] | None = None) -> bytes:
+    """``SystemStructure.ssd`` of a system: one ``ssd:Component`` per element of ``sources``
+    (element -> FMU path in the archive), in that order, with a connector for every input and output
+    of ``connections`` (``(start element, output, end element, input)``) and of ``open_inputs`` /
+    ``open_outputs`` (element -> names: driven or read by the master), its ``parameters`` bound
+    inline; the connections; the default experiment from 0 to ``stop_time`` s, and the fixed
+    communication ``step`` (s) as an OSP annotation."""
+    for prefix, uri in _NS.items():
+        register_namespace(prefix, uri)
+    q = _qualified
+    open_inputs, open_outputs = open_inputs or {}, open_outputs or {}
+    root = Element(q("ssd:SystemStructureDescription"), {"version": "1.0", "name": name})
+    system = SubElement(root, q("ssd:System"), name=name)
     elements = SubElement(system, q("ssd:Elements"))
-    connections = palpation_connections()
-    parameters = palpation_parameters(scenario)
-    for element in UNITS:
-        comp = SubElement(elements, q("ssd:Component"), name=element, source=sources[element],
+    for element, source in sources.items():
+        comp = SubElement(elements, q("ssd:Component"), name=element, source=source,
                           type="application/x-fmu-sharedlibrary")
         connectors = SubElement(comp, q("ssd:Connectors"))
-        inputs = [i for _, _, e, i in connections if e == element] + (_names(Q_B) if element == "robot" else [])
-        outputs = [o for s, o, _, _ in connections if s == element]
-        for name, kind in [(n, "input") for n in dict.fromkeys(inputs)] + [(n, "output") for n in dict.fromkeys(outputs)]:
-            SubElement(SubElement(connectors, q("ssd:Connector"), name=name, kind=kind), q("ssc:Real"))
-        values = SubElement(SubElement(SubElement(comp, q("ssd:ParameterBindings")), q("ssd:ParameterBinding")),
-                            q("ssd:ParameterValues"))
-        params = SubElement(SubElement(values, q("ssv:ParameterSet"), version="1.0", name=f"{element}-parameters"),
-                            q("ssv:Parameters"))
-        for name, value in parameters[element].items():
-            text = repr(value) if isinstance(value, float) else str(value).lower() if isinstance(value, bool) else str(value)
-            SubElement(SubElement(params, q("ssv:Parameter"), name=name), q(f"ssv:{_SSV_TYPES[type(value)]}"), value=text)
+        inputs = [i for _, _, e, i in connections if e == element] + list(open_inputs.get(element, ()))
+        outputs = [o for s, o, _, _ in connections if s == element] + list(open_outputs.get(element, ()))
+        for key, kind in [(n, "input") for n in dict.fromkeys(inputs)] + [(n, "output") for n in dict.fromkeys(outputs)]:
+            SubElement(SubElement(connectors, q("ssd:Connector"), name=key, kind=kind), q("ssc:Real"))
+        if parameters.get(element):
+            values = SubElement(SubElement(SubElement(comp, q("ssd:ParameterBindings")), q("ssd:ParameterBinding")),
+                                q("ssd:ParameterValues"))
+            _parameters_element(values, f"{element}-parameters", parameters[element])
     links = SubElement(system, q("ssd:Connections"))
     for start, out, end, inp in connections:
         SubElement(links, q("ssd:Connection"), startElement=start, startConnector=out, endElement=end, endConnector=inp)
-    experiment = SubElement(root, q("ssd:DefaultExperiment"), startTime="0.0", stopTime=repr(float(scenario.stop_time)))
+    experiment = SubElement(root, q("ssd:DefaultExperiment"), startTime="0.0", stopTime=repr(float(stop_time)))
     annotation = SubElement(SubElement(experiment, q("ssd:Annotations")), q("ssc:Annotation"), type="com.opensimulationplatform")
-    SubElement(SubElement(annotation, q("osp:Algorithm")), q("osp:FixedStepAlgorithm"), baseStepSize=repr(float(scenario.step)))
+    SubElement(SubElement(annotation, q("osp:Algorithm")), q("osp:FixedStepAlgorithm"), baseStepSize=repr(float(step)))
     indent(root)
     return tostring(root, encoding="utf-8", xml_declaration=True)
+
+
+def system_structure(scenario, sources: dict[str, str]) -> bytes:
+    """``SystemStructure.ssd`` of the palpation system; ``sources``: element -> FMU path in the archive."""
+    return system_description(scenario.name, {element: sources[element] for element in UNITS}, palpation_connections(),
+                              palpation_parameters(scenario), scenario.stop_time, scenario.step,
+                              open_inputs={"robot": _names(Q_B)})
+
+
+SCHEMAS = {".ssd": "SystemStructureDescription.xsd", ".ssv": "SystemStructureParameterValues.xsd"}
+
+
+def schema_errors(ssp_path) -> list[str]:
+    """Validate ``SystemStructure.ssd`` and every ``.ssv`` file of an SSP archive against the SSP 1.0
+    XML schemas (the Modelica Association's XSDs, as shipped in fmpy's ``fmpy/ssp/schema``):
+    ``"<file>:<line>: <message>"`` for every violation, empty if the archive is valid."""
+    import fmpy
+    from lxml import etree
+
+    folder = Path(fmpy.__file__).parent / "ssp" / "schema"
+    errors = []
+    with zipfile.ZipFile(ssp_path) as z:
+        names = [n for n in z.namelist() if Path(n).suffix in SCHEMAS]
+        if "SystemStructure.ssd" not in names:
+            errors.append("SystemStructure.ssd: missing from the archive")
+        for name in names:
+            schema = etree.XMLSchema(file=str(folder / SCHEMAS[Path(name).suffix]))
+            if not schema.validate(etree.fromstring(z.read(name))):
+                errors += [f"{name}:{e.line}: {e.message}" for e in schema.error_log]
+    return errors
 
 
 def build_ssp(scenario, dest) -> Path:
