@@ -134,8 +134,8 @@ def controller_parameters(stage: StageThree, robot_name: str) -> dict:
     values |= {f"path_normal_{c}": float(x) for c, x in zip("xyz", plan.path.normal)}
     values |= {f"path_semi_axis_{i}_rad": float(a) for i, a in enumerate(plan.path.semi_axes, start=1)}
     values |= {"path_period_s": float(plan.path.period), "desired_force_N": float(plan.path.force),
-               "k_eff_N_per_m": float(plan.design.k_eff), "kp_gain": float(plan.design.kp_gain),
-               "ki_gain": float(plan.design.ki_gain), "step_s": float(cfg.control_step)}
+               "k_eff_N_per_m": float(plan.design.k_eff), "kp_gain": float(cfg.loop_gains[0]),
+               "ki_gain": float(cfg.loop_gains[1]), "step_s": float(cfg.control_step)}
     values |= {f"start_{name}": float(v) for name, v in zip(_names(Q_B), plan.start.q_b)}
     return values
 
