@@ -122,3 +122,10 @@ def test_libcosim_runs_the_loop_equal_to_the_master_and_holds_the_force(ssp_file
     force = np.linalg.norm([osp[f"robot.contact_force_{c}_N"] for c in "xyz"], axis=0)
     desired = system["controller"]["desired_force_N"]
     assert np.sqrt(np.mean((force - desired) ** 2)) < 1e-3 and np.abs(force - desired).max() < 5e-3
+
+
+def test_a_palpation_scenario_is_no_intervention_scenario(tmp_path, capsys):
+    code = ctr_fmu_main(["build-ssp", "--system", "intervention", "--scenario", str(MODELS / "scenario-palpate.toml"),
+                         "-o", str(tmp_path)])
+    assert code == 2 and "error: invalid control." in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
