@@ -116,6 +116,8 @@ def test_crossval_three_tube_cases_compare_the_references(three):
     cases = crossval.THREE_TUBE_CASES[1:3]  # both at Q3: links split in proportion at multiples of 11
     result = crossval.run_three_tube(links=(44, 88), progress=False, cases=cases, robot=three)
     assert result["passed"], [c for c in result["checks"] if not c["passed"]]
-    assert len(result["checks"]) == 7 and result["tubes"] == 3
+    assert len(result["checks"]) == 10 and result["tubes"] == 3
+    gvs = [c for c in result["checks"] if c["claim"].startswith(("tip_m: GVS", "tau_D_N: GVS", "tau_a_Nm: GVS"))]
+    assert len(gvs) == 3 and all(c["passed"] and c["value"] > 0 for c in gvs)  # issue 13's targets at order 3
     text = crossval.report_three_tube(result)
-    assert text.count("n/a (2 tubes only)") == len(cases) and "RL(88) - Cosserat" in text
+    assert "GVS(3) - Cosserat" in text and "RL(88) - Cosserat" in text

@@ -8,9 +8,9 @@ gravity, other insertions) go through
 * the Cosserat shooting reference (:mod:`reference.cosserat`), the most accurate of the three;
 * the Pinocchio rigid-link reference (:mod:`reference.rigid_link`) at every link count asked for.
 
-Three-tube cases (``models/three-tube.toml``, docs/ntubes.md) go through the two references only: the
-GVS model of this version has two tubes, so its column reads "n/a (2 tubes only)"
-(:func:`run_three_tube`, :func:`report_three_tube`).
+Three-tube cases (``models/three-tube.toml``, docs/ntubes.md) go through the three models too:
+GVS at basis order 3 against Cosserat (issue 13's targets :data:`THREE_TUBE_GVS_TOLERANCE`) and the
+rigid-link model's convergence in N (:func:`run_three_tube`, :func:`report_three_tube`).
 
 The three share no physics code. Errors are taken against the Cosserat solution:
 ``tip`` = |r_tip - r_ref| (m), ``tau_D`` = max_j |tau_Dj - ref| (N), ``tau_a`` = max_j |tau_aj - ref|
@@ -33,11 +33,11 @@ from ..model.description import load_robot
 from ..model.shipped import shipped_models
 from ..statics.forward import forward as gvs_forward
 
-__all__ = ["AIM", "CASES", "Case", "EXPECTED_ORDER", "EXPLANATION", "GVS_TOLERANCE", "NOISE_FLOOR",
-           "PROJECTION_MIN_GAP", "QUANTITIES", "RIGID_LINK_CONSTANT", "ROBOT", "THREE_TUBE_CASES",
-           "THREE_TUBE_RIGID_LINK_CONSTANT", "THREE_TUBE_ROBOT", "add_parser", "cmd_crossval", "observed_orders",
-           "plot_convergence", "report", "report_three_tube", "rigid_link_tolerance", "run", "run_three_tube",
-           "solve_case"]
+__all__ = ["AIM", "CASES", "Case", "EXPECTED_ORDER", "EXPLANATION", "GVS_TOLERANCE", "NOISE_FLOOR", "PROJECTION_MIN_GAP",
+           "QUANTITIES", "RIGID_LINK_CONSTANT", "ROBOT", "THREE_TUBE_CASES", "THREE_TUBE_GVS_ORDER",
+           "THREE_TUBE_GVS_TOLERANCE", "THREE_TUBE_RIGID_LINK_CONSTANT", "THREE_TUBE_ROBOT", "add_parser", "cmd_crossval",
+           "observed_orders", "plot_convergence", "report", "report_three_tube", "rigid_link_tolerance", "run",
+           "run_three_tube", "solve_case"]
 
 ROBOT = shipped_models() / "table1.toml"
 THREE_TUBE_ROBOT = shipped_models() / "three-tube.toml"
@@ -90,6 +90,9 @@ THREE_TUBE_CASES = (
 # Three tubes, rigid-link against Cosserat: about three times the worst constants e N^2 measured over
 # THREE_TUBE_CASES at N = 25...200, 0.038 m (tip), 0.23 N (tau_D), 0.0068 N m (tau_a) (docs/ntubes.md).
 THREE_TUBE_RIGID_LINK_CONSTANT = {"tip_m": 0.12, "tau_D_N": 0.7, "tau_a_Nm": 0.02}
+# Three tubes, GVS at basis order 3 on the default grid against Cosserat: issue 13's targets
+THREE_TUBE_GVS_ORDER = 3
+THREE_TUBE_GVS_TOLERANCE = {"tip_m": 1e-7, "tau_D_N": 1e-5, "tau_a_Nm": 1e-6}
 
 
 def rigid_link_tolerance(quantity: str, links: int, constant=None) -> float:
@@ -223,10 +226,11 @@ def run(links=(25, 50, 100, 200), basis_orders=(1, 2, 3, 4), plot=None, progress
 
 
 def run_three_tube(links=(25, 50, 100, 200), progress=True, *, cases=THREE_TUBE_CASES, robot=None) -> dict:
-    """The three-tube cases through the Cosserat and the rigid-link references (the GVS model takes two
-    tubes only): the solves, the rigid-link convergence in N against Cosserat and the checked claims
-    (error within :data:`THREE_TUBE_RIGID_LINK_CONSTANT` / N^2, observed order in
-    :data:`EXPECTED_ORDER`, every solve converged)."""
+    """The three-tube cases through GVS (basis order :data:`THREE_TUBE_GVS_ORDER`), Cosserat and the
+    rigid-link model: the solves, the rigid-link convergence in N against Cosserat and the checked
+    claims (GVS within :data:`THREE_TUBE_GVS_TOLERANCE` of Cosserat, rigid-link within
+    :data:`THREE_TUBE_RIGID_LINK_CONSTANT` / N^2, observed order in :data:`EXPECTED_ORDER`, every
+    solve converged)."""
     from ctr_fmu_reference import cosserat, rigid_link
 
     links = _sizes("links", links, 4)
@@ -235,7 +239,9 @@ def run_three_tube(links=(25, 50, 100, 200), progress=True, *, cases=THREE_TUBE_
     for k, case in enumerate(cases):
         t0 = time.perf_counter()
         kw = {"frame": case.frame, "gravity": case.gravity}
+        gvs_robot = robot.with_discretisation(basis_order=THREE_TUBE_GVS_ORDER)
         solved.append({"case": case, "cosserat": _timed(cosserat.forward, robot, case.q_b, case.force, **kw),
+                       "gvs": _timed(gvs_forward, gvs_robot, case.q_b, case.force, variant="energy", **kw),
                        "rigid_link": {n: _timed(rigid_link.forward, robot, case.q_b, case.force, links=n, **kw)
                                       for n in links}})
         if progress:
@@ -246,6 +252,9 @@ def run_three_tube(links=(25, 50, 100, 200), progress=True, *, cases=THREE_TUBE_
     top = max(links)
     checks = []
     for q in QUANTITIES:
+        value = max(_differences(s["gvs"], s["cosserat"], n)[q] for s in solved)
+        checks.append(_check(f"{q}: GVS(order {THREE_TUBE_GVS_ORDER}) vs Cosserat, {n} tubes", value,
+                             THREE_TUBE_GVS_TOLERANCE[q]))
         value = max(_differences(s["rigid_link"][top], s["cosserat"], n)[q] for s in solved)
         checks.append(_check(f"{q}: rigid-link(N={top}) vs Cosserat, {n} tubes", value,
                              rigid_link_tolerance(q, top, THREE_TUBE_RIGID_LINK_CONSTANT)))
@@ -254,7 +263,7 @@ def run_three_tube(links=(25, 50, 100, 200), progress=True, *, cases=THREE_TUBE_
             lo, hi = EXPECTED_ORDER
             checks.append(_check(f"{q}: rigid-link observed order, {n} tubes, N={links[-2]}->{links[-1]}", order,
                                  f"in [{lo}, {hi}]", passed=lo <= order <= hi))
-    failed = sum(not r["converged"] for s in solved for r in (s["cosserat"], *s["rigid_link"].values()))
+    failed = sum(not r["converged"] for s in solved for r in (s["cosserat"], s["gvs"], *s["rigid_link"].values()))
     checks.append(_check(f"number of {n}-tube solves that did not converge", failed, 0))
     return {"links": list(links), "tubes": n, "solved": solved, "rigid_link_convergence": conv, "checks": checks,
             "passed": all(c["passed"] for c in checks)}
@@ -263,13 +272,14 @@ def run_three_tube(links=(25, 50, 100, 200), progress=True, *, cases=THREE_TUBE_
 def report_three_tube(result) -> str:
     """The text report of :func:`run_three_tube`."""
     n, top = result["tubes"], max(result["links"])
-    head = f"{'case':<30}|{'GVS - Cosserat':^20}|{'RL(' + str(top) + ') - Cosserat':^30}"
-    sub = f"{'':<30}|{'':^20}|" + "".join(f"{h:>10}" for h in ("tip m", "tau_D N", "tau_a Nm"))
-    lines = [f"Cross-validation, {n} tubes ({THREE_TUBE_ROBOT.name}): Cosserat shooting vs Pinocchio rigid-link (RL)",
+    head = f"{'case':<30}|{'GVS(' + str(THREE_TUBE_GVS_ORDER) + ') - Cosserat':^30}|{'RL(' + str(top) + ') - Cosserat':^30}"
+    sub = f"{'':<30}|" + "|".join("".join(f"{h:>10}" for h in ("tip m", "tau_D N", "tau_a Nm")) for _ in range(2))
+    lines = [f"Cross-validation, {n} tubes ({THREE_TUBE_ROBOT.name}): GVS and Pinocchio rigid-link (RL) vs Cosserat shooting",
              "", head, sub, "-" * len(sub)]
     for s in result["solved"]:
-        d = _differences(s["rigid_link"][top], s["cosserat"], n)
-        lines.append(f"{s['case'].label:<30}|{'n/a (2 tubes only)':^20}|" + "".join(f"{d[q]:10.2e}" for q in QUANTITIES))
+        pair = (_differences(s["gvs"], s["cosserat"], n), _differences(s["rigid_link"][top], s["cosserat"], n))
+        cells = "|".join("".join(f"{d[q]:10.2e}" for q in QUANTITIES) for d in pair)
+        lines.append(f"{s['case'].label:<30}|{cells}")
     lines += [""] + _convergence_table(f"Rigid-link model, {n} tubes: worst error over the cases against Cosserat, "
                                        "observed order in N", "N", result["rigid_link_convergence"])
     lines += ["", "Claims (value, bound, verdict):"]
