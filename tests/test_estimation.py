@@ -120,3 +120,50 @@ def test_one_warm_path_whose_cost_does_not_grow_with_the_step():
     eq_moved = ctr_fmu.forward(robot, moved, START_FORCE_N, frame="spatial", guess=eq0)
     est = ctr_fmu.estimate(robot, moved, eq_moved.tau_b, frame="spatial", guess=first)
     assert est.converged and est.iterations <= 4 and np.abs(est.tip_force - F0).max() < 1e-8
+
+
+def test_tracking_kernels_are_the_numpy_linearisation():
+    """The compiled step and Broyden update of the warm path compute what the numpy expressions of
+    ``linearise``/``lstsq`` and the rank-one update do (random, well-conditioned systems)."""
+    from ctr_fmu._kernels.gauss_newton import broyden_update, constrained_step
+    from ctr_fmu.estimation.readings import linearise
+
+    rng = np.random.default_rng(3)
+    n = 12
+    A = rng.normal(size=(n + 4, n))
+    A[4:] += 5.0 * np.eye(n)
+    B, R, m = rng.normal(size=(n + 4, 3)), rng.normal(size=n + 4), rng.normal(size=4)
+    w = np.array([-100.0, -100.0, 1e4, 1e4])
+    dq, dF = np.empty(n), np.empty(3)
+    constrained_step(A, B, R, w, m, 4 * np.finfo(float).eps, dq, dF)
+    u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[4:], X), A, B, R, np.diag(w))
+    ref_dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
+    assert np.allclose(dF, ref_dF, rtol=1e-12, atol=0) and np.allclose(dq, u + V @ ref_dF, rtol=1e-12, atol=1e-14)
+    R_n, B_n = rng.normal(size=n + 4), rng.normal(size=(n + 4, 3))
+    dR = R_n - R - 0.5 * (B + B_n) @ dF
+    ref_A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
+    broyden_update(A, dq, dF, R, R_n, B, B_n)
+    assert np.allclose(A, ref_A, rtol=1e-13, atol=1e-13)
+    singular = A.copy()
+    singular[4:] = 0.0
+    with pytest.raises(np.linalg.LinAlgError):
+        constrained_step(singular, B, R, w, m, 1e-15, dq, dF)
+
+
+def test_a_warm_estimate_reports_the_state_it_returns(robot):
+    """The warm path hands its last evaluation to the estimate instead of evaluating again: the
+    readings, tip and residual of the equilibrium are those of a fresh evaluation at its state."""
+    from ctr_fmu.statics.solve import static_model, stiffness_scale
+
+    F = np.array([0.2, -0.1, 0.3])
+    eq0 = ctr_fmu.forward(robot, Q_B, F, frame="spatial")
+    first = ctr_fmu.estimate(robot, Q_B, eq0.tau_b, frame="spatial")
+    moved = Q_B + np.array([1e-3, 0.0, 0.01, 0.0])
+    est = ctr_fmu.estimate(robot, moved, ctr_fmu.forward(robot, moved, F, frame="spatial", guess=eq0).tau_b,
+                           frame="spatial", guess=first)
+    assert est.converged and est.iterations >= 1
+    ev = static_model(robot, "spatial", "energy", None).evaluate(est.equilibrium.q, est.tip_force)
+    eq = est.equilibrium
+    assert np.array_equal(eq.tau_b, [-ev.R[0], -ev.R[1], ev.R[2], ev.R[3]])
+    assert np.array_equal(eq.tip_position, ev.g_tip[:3, 3]) and np.array_equal(eq.frames, ev.frames)
+    assert eq.residual_norm == np.linalg.norm(ev.R[4:]) / stiffness_scale(robot) and eq.energy == ev.energy

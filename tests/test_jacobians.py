@@ -118,3 +118,19 @@ def test_gravity_force_is_the_gradient_of_the_discrete_potential(model):
     Qg = no_g.residual(q, np.zeros(3)) - model.residual(q, np.zeros(3))
     dV = central(lambda x: np.array([_discrete_gravity_potential(model, x)]), q)[0]
     assert np.abs(Qg + dV).max() < 1e-8 * np.abs(dV).max()
+
+
+@pytest.mark.parametrize("frame", ["local", "spatial"])
+def test_evaluate_loads_is_evaluate_with_the_force_jacobian(model, frame):
+    """The warm estimation's evaluation (residual and dR/dF from three backward sweeps) against
+    ``evaluate`` (six sweeps, the tip Jacobian) and ``force_jacobian``, with gravity."""
+    m = StaticModel(model.robot, frame, "energy", gravity=model.gravity)
+    q = random_state(m, seed=5)
+    F = np.array([0.4, -0.3, 0.7])
+    ev = m.evaluate(q, F)
+    light, B = m.evaluate_loads(q, F)
+    assert light.J_tip is None
+    assert np.array_equal(light.R, ev.R) and light.energy == ev.energy
+    assert np.array_equal(light.frames, ev.frames) and np.array_equal(light.g_tip, ev.g_tip)
+    exact = m.force_jacobian(ev)
+    assert np.abs(B - exact).max() <= 1e-13 * np.abs(exact).max()

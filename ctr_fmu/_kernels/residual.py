@@ -79,6 +79,32 @@ def evaluate_tip_jacobian(q, ip, fp, frames, traj, J, ws):
 
 
 @njit
+def evaluate_with_force_jacobian(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws):
+    """:func:`evaluate`, and ``B = dR/dF`` (nq x 3, the force in the frame ``spatial`` names):
+    ``-J_tip^T [0; f_body(e_b)]`` for each unit force ``e_b``, by three backward sweeps on the
+    frames just computed. Returns the elastic energy."""
+    nq = q.shape[0]
+    E, theta_b4, t3_b4 = evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+    nf = frames.shape[0]
+    tmp = ws[11:WS_ROWS]
+    W = tmp[9]
+    zero = tmp[10, :3]
+    Q = ws[9]
+    for b in range(3):
+        for a in range(3):
+            zero[a] = 0.0
+            W[a] = 0.0
+            if spatial:  # f_body = R_tip^T e_b
+                W[3 + a] = frames[nf - 1, b, a]
+            else:
+                W[3 + a] = 1.0 if a == b else 0.0
+        generalised_force(q, ip, fp, W, zero, frames, traj, theta_b4, t3_b4, Q, ws[0:4], tmp, ws[8])
+        for i in range(nq):
+            B[i, b] = -Q[i]
+    return E
+
+
+@njit
 def jacobian_columns(q, force, spatial, grav, variant_energy, ip, fp, cols, jac, n_frames, ws):
     """``jac[:, k] = dR/dq[cols[k]]`` by complex steps of :func:`evaluate` (``ws``: complex)."""
     nq = q.shape[0]
@@ -141,11 +167,23 @@ class StaticModel:
         """Residual and kinematics at ``q`` for tip force ``load_scale * force`` (N, in
         ``self.frame``) and gravity ``load_scale * self.gravity``."""
         a = self.arrays
-        E, _, _ = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
-                           a.ip, a.fp, self._R, self._frames, self._traj, self._ws)
+        ws = self._ws
+        E, theta_b4, t3_b4 = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity,
+                                      self.variant_energy, a.ip, a.fp, self._R, self._frames, self._traj, ws)
         R = self._R.copy()
-        evaluate_tip_jacobian(q, a.ip, a.fp, self._frames, self._traj, self._J, self._ws)
+        # the frames and the per-step record are those of q already: only the six backward sweeps
+        tip_jacobian(q, a.ip, a.fp, self._frames, self._traj, theta_b4, t3_b4, self._J, ws[0:4], ws[11:WS_ROWS], ws[8])
         return Evaluation(R, float(E), self._frames[-1].copy(), self._J.copy(), self._frames.copy())
+
+    def evaluate_loads(self, q: np.ndarray, force: np.ndarray) -> tuple[Evaluation, np.ndarray]:
+        """The residual, energy and frames at ``q`` under the full load, and ``dR/dF`` (nq x 3),
+        by :func:`evaluate_with_force_jacobian` (three backward sweeps instead of the tip
+        Jacobian's six). The evaluation's ``J_tip`` is ``None``."""
+        a = self.arrays
+        B = np.empty((self.nq, 3))
+        E = evaluate_with_force_jacobian(q, force, self.spatial, self.gravity, self.variant_energy, a.ip, a.fp,
+                                         self._R, self._frames, self._traj, B, self._ws)
+        return Evaluation(self._R.copy(), float(E), self._frames[-1].copy(), None, self._frames.copy()), B
 
     def residual(self, q: np.ndarray, force: np.ndarray, load_scale: float = 1.0) -> np.ndarray:
         """R(q) for tip force and gravity scaled by ``load_scale``."""

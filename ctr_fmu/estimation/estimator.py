@@ -60,7 +60,7 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
         msg = (f"readings inconsistent with the model: weighted misfit {norm:.3g} > {CONSISTENCY_LIMIT:g} "
                "(a spurious local minimum, a wrong reading_std, or unmodelled loads)")
     q = np.concatenate([q_b, q_s])
-    ev = model.evaluate(q, F)
+    ev = fit.evaluation if fit.evaluation is not None else model.evaluate(q, F)
     shape_norm = float(np.linalg.norm(ev.R[4:])) / stiffness_scale(robot)
     converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
     shape_jac = None if A is None else (A[4:] if method == "lm" else A[:-3, :-3] * stiffness_scale(robot))

@@ -4,11 +4,13 @@ squares; a fast warm tracking step and the safeguarded solver."""
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
 import scipy.linalg
 
+from .._kernels.gauss_newton import broyden_update, constrained_step
 from ..statics.solve import solve_shape, stiffness_scale
 from .readings import linearise, measured, reading_rows
 from .result import FitResult
@@ -29,35 +31,49 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
     """Warm tracking step: undamped constrained Gauss-Newton with Broyden updates and no
     projection, for a state close to the last solution. Returns None unless it converges
     monotonically within ``max_iter`` iterations and ``max_time`` s (the caller then runs the
-    safeguarded solver, which reports a time limit)."""
+    safeguarded solver, which reports a time limit). The result carries the evaluation at its
+    state (without the tip Jacobian), so that the caller need not evaluate there again.
+
+    An iteration is three compiled calls: the residual with ``dR/dF`` (three backward sweeps,
+    :meth:`~ctr_fmu._kernels.residual.StaticModel.evaluate_loads`), the constrained step and the
+    Broyden update (:mod:`ctr_fmu._kernels.gauss_newton`, the arithmetic of :func:`linearise`).
+    """
     t0 = time.perf_counter()
     EI = stiffness_scale(model.robot)
     meas = measured("lm", tau_b, sigma)
-    P = reading_rows("lm", sigma)
-    ev = model.evaluate(np.concatenate([q_b, q_s]), F)
-    B = model.force_jacobian(ev)
-    shape = np.linalg.norm(ev.R[4:]) / EI
+    weights = np.diag(reading_rows("lm", sigma)).copy()
+    rcond = _EPS * max(A.shape[0] - A.shape[1], 3)  # numpy.linalg.lstsq's rcond=None
+    A = np.array(A, dtype=float, order="C")  # updated in place below: never the caller's array
+    dq, dF = np.empty(A.shape[1]), np.empty(3)
+    ev, B = model.evaluate_loads(np.concatenate([q_b, q_s]), F)
+    shape = _norm(ev.R[4:]) / EI
     for it in range(1, max_iter + 1):
         m = meas(ev.R[:4])
         try:
-            u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[4:], X), A, B, ev.R, P)
+            constrained_step(A, B, ev.R, weights, m, rcond, dq, dF)
         except np.linalg.LinAlgError:
             return None
-        dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
-        dq = u + V @ dF
-        if shape <= tol and np.linalg.norm(dF) <= STEP_TOL * (1.0 + np.linalg.norm(F)):
-            return FitResult(q_s, F, A, True, float(np.linalg.norm(m)), it - 1, "converged")
+        if shape <= tol and _norm(dF) <= STEP_TOL * (1.0 + _norm(F)):
+            return FitResult(q_s, F, A, True, _norm(m), it - 1, "converged", ev)
         if time.perf_counter() - t0 > max_time:
             return None
-        ev_n = model.evaluate(np.concatenate([q_b, q_s + dq]), F + dF)
-        shape_n = np.linalg.norm(ev_n.R[4:]) / EI
-        if not np.isfinite(ev_n.R).all() or (shape_n > max(shape, tol) and it > 1):
+        q_n, F_n = q_s + dq, F + dF
+        ev_n, B_n = model.evaluate_loads(np.concatenate([q_b, q_n]), F_n)
+        shape_n = _norm(ev_n.R[4:]) / EI
+        # R . R is finite iff every entry is (or an entry beyond 1e154: a diverged iterate, refused alike)
+        if not math.isfinite(float(ev_n.R @ ev_n.R)) or (shape_n > max(shape, tol) and it > 1):
             return None
-        B_n = model.force_jacobian(ev_n)
-        dR = ev_n.R - ev.R - 0.5 * (B + B_n) @ dF
-        A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
-        q_s, F, ev, B, shape = q_s + dq, F + dF, ev_n, B_n, shape_n
+        broyden_update(A, dq, dF, ev.R, ev_n.R, B, B_n)
+        q_s, F, ev, B, shape = q_n, F_n, ev_n, B_n, shape_n
     return None
+
+
+def _norm(x: np.ndarray) -> float:
+    """``numpy.linalg.norm`` of a real vector (the same ``sqrt(x . x)``), without its overhead."""
+    return math.sqrt(float(x @ x))
+
+
+_EPS = float(np.finfo(float).eps)
 
 
 def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_limit=None) -> FitResult:

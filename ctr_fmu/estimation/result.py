@@ -22,7 +22,8 @@ CONSISTENCY_LIMIT = 6.0  # weighted misfit (in reading_std units) beyond which r
 class FitResult:
     """One solver's answer: the shape ``q_s``, the tip force (N), the solver's Jacobian (reused by a
     warm start of the same method), whether it converged, the weighted misfit of the readings, the
-    iterations and the solver's message."""
+    iterations and the solver's message; ``evaluation``, if the solver has one, is the residual's
+    evaluation at exactly ``(q_s, tip_force)`` (the estimator then need not evaluate there again)."""
 
     q_s: np.ndarray
     tip_force: np.ndarray
@@ -31,6 +32,7 @@ class FitResult:
     misfit: float
     iterations: int
     message: str
+    evaluation: object = None
 
 
 @dataclass(frozen=True)

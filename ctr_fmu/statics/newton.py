@@ -15,6 +15,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import dger as _ger
+from scipy.linalg.lapack import dgetrf as _getrf
+from scipy.linalg.lapack import dgetrs as _getrs
 
 __all__ = ["MIN_NORM_RCOND", "NewtonResult", "solve"]
 
@@ -50,6 +53,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
     if not np.isfinite(norm):
         return NewtonResult(x, f, jacobian, False, norm, 0, 0, "residual is not finite at the initial guess")
     B = jacobian
+    owned = False  # whether B is this solve's own array (updated in place)
     exact = False
     n_jac = 0
     for it in range(1, max_iter + 1):
@@ -62,6 +66,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             B = jac(x)
             n_jac += 1
             exact = True
+            owned = False  # jac() may return an array its caller keeps
         accepted, x_new, f_new, norm_new = _line_search(fun, x, _newton_step(B, f), norm, scale, exact)
         if not accepted and exact:
             # a nearly singular Jacobian (e.g. a section of nearly zero length): the minimum-norm
@@ -76,8 +81,11 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             continue
         dx = x_new - x
         df = f_new - f
-        # Broyden's good update keeps the model consistent with the step just taken
-        B = B + np.outer(df - B @ dx, dx) / float(dx @ dx)
+        # Broyden's good update keeps the model consistent with the step just taken: in place (BLAS ger
+        # on the transposed, Fortran-ordered view) on a private copy, never on the caller's array
+        if not owned:
+            B, owned = np.array(B, dtype=float), True
+        B = _ger(1.0 / float(dx @ dx), dx, df - B @ dx, a=B.T, overwrite_a=1).T
         exact = False
         x, f, norm = x_new, f_new, norm_new
     return NewtonResult(x, f, B, norm <= tol, norm, max_iter, n_jac,
@@ -119,8 +127,12 @@ def _min_norm_step(B, f):
 
 
 def _newton_step(B, f):
-    try:
-        step = -np.linalg.solve(B, f)
-    except np.linalg.LinAlgError:
+    """``-B^-1 f`` by LAPACK ``getrf``/``getrs`` (what ``numpy.linalg.solve`` runs, without its
+    wrapper's overhead); the least-squares step where ``B`` is exactly singular; ``None`` if not
+    finite."""
+    lu, piv, info = _getrf(B)
+    if info == 0:
+        step = -_getrs(lu, piv, f)[0]
+    else:
         step = -np.linalg.lstsq(B, f, rcond=None)[0]
-    return step if np.all(np.isfinite(step)) else None
+    return step if np.isfinite(step).all() else None

@@ -18,7 +18,9 @@ import numpy as np
 
 from .._kernels._jit import JIT
 from .._kernels.bases import evaluate as evaluate_basis
-from .._kernels.residual import StaticModel, evaluate, evaluate_tip_jacobian
+from .._kernels.gauss_newton import broyden_update, constrained_step
+from .._kernels.kinematics import tip_jacobian
+from .._kernels.residual import StaticModel, evaluate, evaluate_with_force_jacobian
 from .._kernels.tangent import residual_jacobian
 from ..model.robot import Discretisation, Precurvature, Robot, Tube
 
@@ -31,7 +33,8 @@ _state = {"done": False}
 def cache_is_warm() -> bool:
     """``True`` if numba's on-disk cache holds the entry kernels for the current sources (loading
     them takes about a second); ``False`` if they would be compiled."""
-    for kernel in (evaluate, evaluate_tip_jacobian, residual_jacobian):
+    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, constrained_step,
+                   broyden_update):
         if kernel.signatures:
             continue
         try:
@@ -65,6 +68,10 @@ def _exercise() -> None:
     force = np.array([0.1, 0.0, 0.0])
     model.residual(q, force)
     model.evaluate(q, force)
-    model.jacobian(q, force, model.shape_cols)
+    A = np.ascontiguousarray(model.jacobian(q, force, model.shape_cols))
+    ev, B = model.evaluate_loads(q, force)
+    dq, dF = np.zeros(A.shape[1]), np.zeros(3)  # the warm estimation step's dense algebra
+    constrained_step(A, B, ev.R, np.ones(4), np.ones(4), 1e-15, dq, dF)
+    broyden_update(A, dq + 1.0, dF, ev.R, ev.R, B, B)
     evaluate_basis("monomial", [0.01], 0.0, 0.1, 1)  # the Python-side fits of the unloaded guess
 
