@@ -11,6 +11,7 @@ the residual got (a failure gives the Jacobian's condition number).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -100,8 +101,9 @@ def _line_search(fun, x, step, norm, scale, exact):
     while step is not None and lam >= 1.0 / 64:
         x_new = x + lam * step
         f_new = fun(x_new)
-        with np.errstate(over="ignore", invalid="ignore"):  # a trial far off may overflow: rejected below
-            norm_new = float(np.linalg.norm(f_new)) / scale
+        # numpy.linalg.norm's sqrt(f . f), without its overhead; a trial far off may overflow (inf or
+        # nan, no warning from the dot product): rejected below
+        norm_new = math.sqrt(float(f_new @ f_new)) / scale
         if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
             return True, x_new, f_new, norm_new
         if not exact:

@@ -61,7 +61,10 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
 def equilibrium_from(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:
     """The :class:`Equilibrium` of a Newton result of the shape rows (:func:`solve_shape`)."""
     q = np.concatenate([q_b, result.x])
-    ev = model.evaluate(q, force, load_factor)
+    if load_factor == 1.0:  # the full load: no tip Jacobian (the equilibrium keeps none), three sweeps instead of six
+        ev, _ = model.evaluate_loads(q, force)
+    else:
+        ev = model.evaluate(q, force, load_factor)
     return make_equilibrium(model, q_b, result.x, force, ev, result.converged, result.norm, iterations,
                             result.message, result.jacobian, load_factor=load_factor)
 

@@ -27,7 +27,7 @@ from ..statics.forward import forward
 from ..statics.solve import static_model
 from .published import TABLE2, TABLE2_Q_B
 
-__all__ = ["ROBOT", "main", "median_time"]
+__all__ = ["ROBOT", "kernel_figures", "main", "median_time"]
 
 ROBOT = shipped_models() / "table1.toml"
 
@@ -41,6 +41,17 @@ def median_time(fn, repeats: int) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return float(np.median(times))
+
+
+def kernel_figures(robot, repeats: int) -> dict:
+    """The model's own cost on ``robot`` (at the Table II state under 0.5 N per axis): one residual
+    (us) and the analytic Jacobian, all columns (ms, and in units of one residual)."""
+    model = static_model(robot, "local", "energy", None)
+    eq = forward(robot, TABLE2_Q_B, [0.5, 0.5, 0.5])
+    q, F = eq.q, np.array([0.5, 0.5, 0.5])
+    t_res = median_time(lambda: model.residual(q, F), repeats * 10)
+    t_jac = median_time(lambda: model.jacobian(q, F), repeats * 4)
+    return {"residual_us": 1e6 * t_res, "analytic_jacobian_ms": 1e3 * t_jac, "analytic_jacobian_residuals": t_jac / t_res}
 
 
 def _gvs_rows(robot, label, repeats, reference_tips):
