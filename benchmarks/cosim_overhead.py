@@ -1,8 +1,10 @@
 """Per-step overhead of the FMI layer on a warm estimation step (issue 5's benchmark).
 
-    OMP_NUM_THREADS=1 python benchmarks/cosim_overhead.py [steps [shape samples]]
+    OMP_NUM_THREADS=1 python benchmarks/cosim_overhead.py [steps [shape samples [robot file]]]
 
-Builds the estimator FMU in a temporary directory, then times, on the same stream of readings,
+The robot file defaults to the Table I robot (linear bases); ``models/table1-cubic.toml`` is the
+intervention's (order 3, issue 14 part 5). Builds the estimator FMU in a temporary directory, then
+times, on the same stream of readings,
 the tracker called directly, the in-process component, the tracker of the FMU's shipped model
 code, and the FMU through fmpy's list API and through the master's fixed buffers (medians).
 """
@@ -22,14 +24,14 @@ from ctr_fmu.cosim import Component, EstimatorUnit
 from ctr_fmu.cosim.master import getter, setter
 
 
-def per_step_costs(fmu_path, unzip_dir, steps: int = 200) -> dict:
+def per_step_costs(fmu_path, unzip_dir, steps: int = 200, robot_file=ROBOT_FILE) -> dict:
     """Median wall time (s) of one warm estimator step, interleaved step by step on the same inputs:
     ``component``, ``fmu`` (fmpy's FMU2Slave list API) and ``fmu_master_io`` (the master's reads,
     through preallocated arrays): setReal of the 8 inputs, doStep, getReal of every Real output,
     getBoolean of ``converged``; next to ``direct`` and ``direct_fmu_code``, the library calls the
     unit makes (tracker step and backbone samples) with the same copy of the model code (the
     installed ctr_fmu, the FMU's shipped package), so that each difference is the FMI layer alone."""
-    robot = ctr_fmu.load_robot(ROBOT_FILE)
+    robot = ctr_fmu.load_robot(robot_file)
     md = read_model_description(str(fmu_path))
     model = md.coSimulation.modelIdentifier
     samples = int({v.name: v for v in md.modelVariables}["shape_samples"].start)
@@ -41,7 +43,7 @@ def per_step_costs(fmu_path, unzip_dir, steps: int = 200) -> dict:
     unzipped = extract(str(fmu_path), unzipdir=unzip_dir)
     fmus = [FMU2Slave(guid=md.guid, unzipDirectory=unzipped, modelIdentifier=model, instanceName=f"estimator{i}")
             for i in range(2)]
-    component = Component(EstimatorUnit(ROBOT_FILE, shape_samples=samples), "estimator")
+    component = Component(EstimatorUnit(robot_file, shape_samples=samples), "estimator")
     table = component.variables
     # q_b and the four readings (the readings_* pair stays unset, unchecked)
     in_vr, out_vr, conv_vr = list(table.vrs("input"))[:8], list(table.vrs("output", "Real")), [table.vr("converged")]
@@ -55,7 +57,7 @@ def per_step_costs(fmu_path, unzip_dir, steps: int = 200) -> dict:
     script = next(m for name, m in sys.modules.items() if name.startswith(f"{model.lower()}_"))  # <model>_<digest>
     shipped = importlib.import_module(getattr(script, model).__mro__[1].__module__.split(".")[0])
     trackers = {"direct": ctr_fmu.EstimatorTracker(robot),
-                "direct_fmu_code": shipped.EstimatorTracker(shipped.load_robot(ROBOT_FILE))}
+                "direct_fmu_code": shipped.EstimatorTracker(shipped.load_robot(robot_file))}
     for tracker in trackers.values():
         tracker.step(rows[0][:4], rows[0][4:])
     def io(slave, master_io):
@@ -91,13 +93,16 @@ if __name__ == "__main__":
     from pathlib import Path
 
     from ctr_fmu.cosim.fmu import build_fmu
+    from ctr_fmu.model.shipped import model_path
 
     steps = int(sys.argv[1]) if len(sys.argv) > 1 else 500
     samples = int(sys.argv[2]) if len(sys.argv) > 2 else 50
+    robot_file = Path(model_path(sys.argv[3])) if len(sys.argv) > 3 else ROBOT_FILE
     with tempfile.TemporaryDirectory() as tmp:
-        path = build_fmu("estimator", ROBOT_FILE, tmp, shape_samples=samples)
-        costs = per_step_costs(path, Path(tmp) / "unzipped", steps)
-    print(f"estimator, {samples} shape samples, median of {steps} warm steps:")
+        path = build_fmu("estimator", robot_file, tmp, shape_samples=samples)
+        costs = per_step_costs(path, Path(tmp) / "unzipped", steps, robot_file)
+    order = ctr_fmu.load_robot(robot_file).discretisation.basis_order
+    print(f"estimator ({robot_file.name}, basis order {max(order)}), {samples} shape samples, median of {steps} warm steps:")
     for name, base in (("direct", None), ("component", "direct"), ("direct_fmu_code", None),
                        ("fmu", "direct_fmu_code"), ("fmu_master_io", "direct_fmu_code")):
         value = costs[name]

@@ -7,7 +7,8 @@ At each basis order, on the Table I robot:
   from ``q_b = [40 mm, 80 mm, 0, 0]`` under ``F = [0.2, 0.3, -0.2] N`` (spatial), each step
   +0.1 mm in D1, +0.05 mm in D2, +0.1 deg in a1, -0.1 deg in a2 and +1 % of the force, the readings
   from :func:`~ctr_fmu.statics.forward.forward` at each step: median, p90, p99 and max step time,
-  and the worst force error;
+  and the worst force error; also the median and p99 of the step's thread CPU time
+  (``time.thread_time``), which leaves out the preemptions of a shared machine;
 * ``estimate(guess=previous)`` after a 1 mm step of D1; a warm forward solve after the same step;
   a cold forward solve; a cold ``lm`` estimate; an inverse-kinematics solve to a target 1 mm away;
 * beside them, in the same run, a warm Cosserat shooting solve (``reference/cosserat.py``,
@@ -59,16 +60,18 @@ def _tracker_figures(robot, steps: int) -> dict:
     path = tracker_trajectory(robot, steps)
     q0, _, eq0 = path[0]
     tracker = EstimatorTracker(robot, method="lm", frame="spatial", initial=estimate(robot, q0, eq0.tau_b, frame="spatial"))
-    times, errors, failed = [], [], 0
+    times, cpu, errors, failed = [], [], [], 0
     for q_b, F, eq in path[1:]:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         est = tracker.step(q_b, eq.tau_b)
+        cpu.append(time.thread_time() - c0)
         times.append(time.perf_counter() - t0)
         failed += not est.converged
         errors.append(float(np.linalg.norm(est.tip_force - F)))
-    t = np.array(times)
+    t, c = np.array(times), np.array(cpu)
     return {"tracker_step_median_ms": 1e3 * float(np.median(t)), "tracker_step_p90_ms": 1e3 * float(np.percentile(t, 90)),
             "tracker_step_p99_ms": 1e3 * float(np.percentile(t, 99)), "tracker_step_max_ms": 1e3 * float(t.max()),
+            "tracker_step_cpu_median_ms": 1e3 * float(np.median(c)), "tracker_step_cpu_p99_ms": 1e3 * float(np.percentile(c, 99)),
             "tracker_steps": len(times), "tracker_failed_steps": failed, "tracker_worst_force_error_N": max(errors)}
 
 
