@@ -99,12 +99,12 @@ def _line_search(fun, x, step, norm, scale, exact):
     Returns ``(accepted, x_new, f_new, norm_new)``."""
     lam = 1.0
     while step is not None and lam >= 1.0 / 64:
-        x_new = x + lam * step
+        x_new = x + step if lam == 1.0 else x + lam * step
         f_new = fun(x_new)
         # numpy.linalg.norm's sqrt(f . f), without its overhead; a trial far off may overflow (inf or
         # nan, no warning from the dot product): rejected below
         norm_new = math.sqrt(float(f_new @ f_new)) / scale
-        if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
+        if math.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
             return True, x_new, f_new, norm_new
         if not exact:
             break
