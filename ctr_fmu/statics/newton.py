@@ -11,10 +11,14 @@ the residual got (a failure gives the Jacobian's condition number).
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.blas import dger as _ger
+from scipy.linalg.lapack import dgetrf as _getrf
+from scipy.linalg.lapack import dgetrs as _getrs
 
 __all__ = ["BROYDEN_CONTRACTION", "MIN_NORM_RCOND", "NewtonResult", "solve"]
 
@@ -54,6 +58,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
     if not np.isfinite(norm):
         return NewtonResult(x, f, jacobian, False, norm, 0, 0, "residual is not finite at the initial guess")
     B = jacobian
+    owned = False  # whether B is this solve's own array (updated in place)
     exact = False
     n_jac = 0
     for it in range(1, max_iter + 1):
@@ -66,6 +71,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             B = jac(x)
             n_jac += 1
             exact = True
+            owned = False  # jac() may return an array its caller keeps
         accepted, x_new, f_new, norm_new = _line_search(fun, x, _newton_step(B, f), norm, scale, exact)
         if not accepted and exact:
             # a nearly singular Jacobian (e.g. a section of nearly zero length): the minimum-norm
@@ -80,8 +86,11 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             continue
         dx = x_new - x
         df = f_new - f
-        # Broyden's good update keeps the model consistent with the step just taken
-        B = B + np.outer(df - B @ dx, dx) / float(dx @ dx)
+        # Broyden's good update keeps the model consistent with the step just taken: in place (BLAS ger
+        # on the transposed, Fortran-ordered view) on a private copy, never on the caller's array
+        if not owned:
+            B, owned = np.array(B, dtype=float), True
+        B = _ger(1.0 / float(dx @ dx), dx, df - B @ dx, a=B.T, overwrite_a=1).T
         exact = False
         x, f, norm = x_new, f_new, norm_new
     return NewtonResult(x, f, B, norm <= tol, norm, max_iter, n_jac,
@@ -95,11 +104,12 @@ def _line_search(fun, x, step, norm, scale, exact):
     Returns ``(accepted, x_new, f_new, norm_new)``."""
     lam = 1.0
     while step is not None and lam >= 1.0 / 64:
-        x_new = x + lam * step
+        x_new = x + step if lam == 1.0 else x + lam * step
         f_new = fun(x_new)
-        with np.errstate(over="ignore", invalid="ignore"):  # a trial far off may overflow: rejected below
-            norm_new = float(np.linalg.norm(f_new)) / scale
-        if np.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam if exact else BROYDEN_CONTRACTION) * norm:
+        # numpy.linalg.norm's sqrt(f . f), without its overhead; a trial far off may overflow (inf or
+        # nan, no warning from the dot product): rejected below
+        norm_new = math.sqrt(float(f_new @ f_new)) / scale
+        if math.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam if exact else BROYDEN_CONTRACTION) * norm:
             return True, x_new, f_new, norm_new
         if not exact:
             break
@@ -124,8 +134,12 @@ def _min_norm_step(B, f):
 
 
 def _newton_step(B, f):
-    try:
-        step = -np.linalg.solve(B, f)
-    except np.linalg.LinAlgError:
+    """``-B^-1 f`` by LAPACK ``getrf``/``getrs`` (what ``numpy.linalg.solve`` runs, without its
+    wrapper's overhead); the least-squares step where ``B`` is exactly singular; ``None`` if not
+    finite."""
+    lu, piv, info = _getrf(B)
+    if info == 0:
+        step = -_getrs(lu, piv, f)[0]
+    else:
         step = -np.linalg.lstsq(B, f, rcond=None)[0]
-    return step if np.all(np.isfinite(step)) else None
+    return step if np.isfinite(step).all() else None
