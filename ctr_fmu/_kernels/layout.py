@@ -205,12 +205,11 @@ class ModelArrays:
         return self.nq - self.n_act
 
 
-# the two-tube blocks by name, for the Python layers written for two tubes
+# the two-tube layout, for the Python layers still written for two tubes (statics.forward, statics.accuracy)
 _TWO = block_table(2)
-B21, B12, BT2, B13, BT3, B24 = range(len(_TWO))
-BLOCK_NAMES = tuple(b[0] for b in _TWO)
 BLOCK_SECTION = tuple(b[1] for b in _TWO)
 BLOCK_WIDTH = tuple(b[3] for b in _TWO)
+B13, B24 = ([b[0] for b in _TWO].index(name) for name in ("q13", "q24"))
 
 
 def check_gvs_robot(robot: Robot) -> None:
