@@ -37,27 +37,24 @@ MAX_ANGLES = 1 + MAX_TUBES * (MAX_TUBES - 1) // 2 + MAX_TUBES - 1  # orifice rol
 # ip entries
 IP_KIND = 0
 IP_NT = 1  # number of tubes N
-IP_NQ = 2
-IP_NB = 3  # number of blocks
-IP_TERM_IP = 4  # start of the angle terms' block ids in ip
-IP_TERM_FP = 5  # start of the angle terms' coefficients in fp
-IP_M = 8  # per section: functions per mode
+IP_TERM_IP = 2  # start of the angle terms' block ids in ip
+IP_TERM_FP = 3  # start of the angle terms' coefficients in fp
+IP_M = 4  # per section: functions per mode
 IP_N = IP_M + MAX_SECTIONS  # per section: grid steps
 IP_SBB = IP_N + MAX_SECTIONS  # per section: backbone tube (0-based)
 IP_SB0 = IP_SBB + MAX_SECTIONS  # per section: its first block (the backbone's)
 IP_OFF = IP_SB0 + MAX_SECTIONS  # per block: offset in q
 IP_BSEC = IP_OFF + MAX_BLOCKS  # per block: section
-IP_BTUBE = IP_BSEC + MAX_BLOCKS  # per block: owner tube
-IP_BW = IP_BTUBE + MAX_BLOCKS  # per block: strain modes (1 or 3)
+IP_BW = IP_BSEC + MAX_BLOCKS  # per block: strain modes (1 or 3)
 IP_EXA = IP_BW + MAX_BLOCKS  # angle index of A_{p,t}: IP_EXA + p MAX_TUBES + t
 IP_EXI = IP_EXA + MAX_TUBES * MAX_TUBES  # angle index of the interface angle at the end of tube p
 IP_EX = IP_EXI + MAX_TUBES  # per angle: first term, number of terms
 IP_SIZE = IP_EX + 2 * MAX_ANGLES  # then the terms' block ids
 
 # fp entries
-TUBE_STRIDE = 4
-FP_TUBE = 0  # per tube: length, GJ, EI, mass per length
-FP_L, FP_GJ, FP_EI, FP_MU = range(4)
+TUBE_STRIDE = 3
+FP_TUBE = 0  # per tube: GJ, EI, mass per length
+FP_GJ, FP_EI, FP_MU = range(3)
 FP_C = FP_TUBE + TUBE_STRIDE * MAX_TUBES  # block centres
 FP_S = FP_C + MAX_BLOCKS  # block scales
 FP_PC = FP_S + MAX_BLOCKS  # per tube: straight_length, cos and sin of the plane angle, the coefficients
@@ -239,21 +236,18 @@ def model_arrays(robot: Robot) -> ModelArrays:
     fp = np.zeros(FP_SIZE + TERM_STRIDE * n_terms)
     ip[IP_KIND] = basis_id(disc.basis)
     ip[IP_NT] = n
-    ip[IP_NB] = len(blocks)
     ip[IP_M:IP_M + 2 * n] = m
     ip[IP_N:IP_N + 2 * n] = disc.steps
     off = 2 * n
     slices = []
     first = {}
-    for b, (_, s, t, width) in enumerate(blocks):
+    for b, (_, s, _, width) in enumerate(blocks):
         first.setdefault(s, b)
         ip[IP_OFF + b] = off
         ip[IP_BSEC + b] = s
-        ip[IP_BTUBE + b] = t
         ip[IP_BW + b] = width
         slices.append(slice(off, off + width * m[s]))
         off += width * m[s]
-    ip[IP_NQ] = off
     d_nom = np.asarray(robot.nominal_d)
     for s in range(2 * n):
         ip[IP_SBB + s] = section_backbone(n, s)
@@ -269,7 +263,6 @@ def model_arrays(robot: Robot) -> ModelArrays:
         fp[FP_S + b] = max(0.5 * (hi - lo), MIN_SCALE)
     for j, tube in enumerate(robot.tubes):
         base = FP_TUBE + TUBE_STRIDE * j
-        fp[base + FP_L] = tube.length
         fp[base + FP_GJ] = tube.torsional_stiffness
         fp[base + FP_EI] = tube.bending_stiffness
         fp[base + FP_MU] = tube.mass_per_length
@@ -306,14 +299,8 @@ def model_arrays(robot: Robot) -> ModelArrays:
 
 @njit(inline="always")
 def tube_constant(fp, tube, which):
-    """``FP_L``, ``FP_GJ``, ``FP_EI`` or ``FP_MU`` of ``tube`` (0-based, outermost first)."""
+    """``FP_GJ``, ``FP_EI`` or ``FP_MU`` of ``tube`` (0-based, outermost first)."""
     return fp[FP_TUBE + TUBE_STRIDE * tube + which]
-
-
-@njit(inline="always")
-def section_end(fp, s, end, which):
-    """Coefficient ``which`` (0: the constant, 1 + j: of D_{j+1}) of the start (end 0) or end (end 1) of section s."""
-    return fp[FP_SEC + 2 * AFF * s + AFF * end + which]
 
 
 @njit(inline="always")
