@@ -67,11 +67,10 @@ def precurvature_second(fp, tube, X):
 
 
 @njit(inline="always")
-def _strain_gradient(out, nl, loc, q, ip, b, mode, m, vec, dvec, rate, n):
+def _strain_gradient(out, loc, q, ip, b, mode, m, vec, dvec, rate, n):
     """Value ``vec . q_b[mode]`` of a strain at a moving material point (``rate[j] = dX/dD_j``) and
-    its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j`` on the D columns."""
-    for j in range(nl):
-        out[j] = 0.0
+    its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j`` on the D
+    columns; the other columns of ``out`` are left as they are (zero: set once per section or tube)."""
     for i in range(m):
         out[loc + i] = vec[i]
     d = mode_value(q, ip, b, mode, m, dvec)
@@ -136,16 +135,13 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
     gmx, gmy, gmz, ge, gde, gs = G[6], G[7], G[8], G[9], G[10], G[11]
     gM0, gM1, gM2 = G[12], G[13], G[14]
     gth, gt1, gt2, gr1, gr2 = G[15], G[16], G[17], G[18], G[19]
-    gnx, gny, gnz, gby, gbz, gtq = G[20], G[21], G[22], G[23], G[24], G[25]
+    gnx, gny, gnz, gwn, gtq = G[20], G[21], G[22], G[23], G[24]
     gs1, gs2 = G[26], G[27]
     dw, rb, rt = G[28], G[29], G[30]  # 1/2 dh/dD_j, dX_b/dD_j, dX_t/dD_j
     need_d = variant_energy or nb > 1
-    if width == 1:  # a torsion: no bending strains
+    for r in range(6):  # the backbone's strains (zero outside their block and the D columns)
         for j in range(nl):
-            gk1[j] = 0.0
-            gk2[j] = 0.0
-            gd1[j] = 0.0
-            gd2[j] = 0.0
+            G[r, j] = 0.0
     for j in range(n):
         dw[j] = 0.5 * length_rate(fp, s, j) / N
     for k in range(N):
@@ -156,20 +152,20 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0 = _strain_gradient(gk0, nl, n, q, ip, bb, 0, m, val, der, rb, n)
+            k0 = _strain_gradient(gk0, n, q, ip, bb, 0, m, val, der, rb, n)
             k1 = 0.0
             k2 = 0.0
             d0 = 0.0
             d1 = 0.0
             d2 = 0.0
             if width == 3:
-                k1 = _strain_gradient(gk1, nl, n + m, q, ip, bb, 1, m, val, der, rb, n)
-                k2 = _strain_gradient(gk2, nl, n + 2 * m, q, ip, bb, 2, m, val, der, rb, n)
+                k1 = _strain_gradient(gk1, n + m, q, ip, bb, 1, m, val, der, rb, n)
+                k2 = _strain_gradient(gk2, n + 2 * m, q, ip, bb, 2, m, val, der, rb, n)
             if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
-                d0 = _strain_gradient(gd0, nl, n, q, ip, bb, 0, m, der, der2, rb, n)
+                d0 = _strain_gradient(gd0, n, q, ip, bb, 0, m, der, der2, rb, n)
                 if width == 3:
-                    d1 = _strain_gradient(gd1, nl, n + m, q, ip, bb, 1, m, der, der2, rb, n)
-                    d2 = _strain_gradient(gd2, nl, n + 2 * m, q, ip, bb, 2, m, der, der2, rb, n)
+                    d1 = _strain_gradient(gd1, n + m, q, ip, bb, 1, m, der, der2, rb, n)
+                    d2 = _strain_gradient(gd2, n + 2 * m, q, ip, bb, 2, m, der, der2, rb, n)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
             ddky0, ddkz0 = precurvature_second(fp, bt, Xb)
@@ -211,18 +207,21 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     rt[j] = point_rate(fp, s, f, t, j)
                 Xt = x + q[t]
                 block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
-                t1 = _strain_gradient(gt1, nl, lt, q, ip, blk, 0, m, tv, td, rt, n)
-                t2 = _strain_gradient(gt2, nl, lt, q, ip, blk, 0, m, td, td2, rt, n)
+                for j in range(nl):  # the tube's strains, zero outside its block and the D columns
+                    gt1[j] = 0.0
+                    gt2[j] = 0.0
+                    gth[j] = 0.0
+                t1 = _strain_gradient(gt1, lt, q, ip, blk, 0, m, tv, td, rt, n)
+                t2 = 0.0
+                if variant_energy:
+                    t2 = _strain_gradient(gt2, lt, q, ip, blk, 0, m, td, td2, rt, n)
                 ct = 1.0
                 st = 0.0
                 if exterior:
-                    theta = th0[t] + _strain_gradient(gth, nl, lt, q, ip, blk, 0, m, ta, tv, rt, n)
+                    theta = th0[t] + _strain_gradient(gth, lt, q, ip, blk, 0, m, ta, tv, rt, n)
                     gth[nr + t - bt - 1] = 1.0
                     ct = np.cos(theta)
                     st = np.sin(theta)
-                else:
-                    for j in range(nl):
-                        gth[j] = 0.0
                 r1 = ct * k1 + st * k2
                 r2 = -st * k1 + ct * k2
                 ay0, az0, day0, daz0 = precurvature(fp, t, Xt)
@@ -242,47 +241,40 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     gnz[j] = EI * gr2[j]
                 _add_rate(gny, n, EI * day0, rt)
                 _add_rate(gnz, n, EI * daz0, rt)
-                for j in range(nl):
-                    gby[j] = ct * gny[j] - st * gnz[j] - bz * gth[j]
-                    gbz[j] = st * gny[j] + ct * gnz[j] + by * gth[j]
-                # the backbone's rows: K[ob + a m + i] += w (m_a + b_a) val_i
+                # the backbone's rows take w R_x(theta) m_t, the sliding K[bt] += w sl, K[t] -= w sl,
+                # the coupling stq += w tq and the tube's own rows K[ot + i] += w (tq ta_i + nx tv_i)
                 M0 += nx
                 M1 += by
                 M2 += bz
-                for j in range(nl):
+                sl = nx * d0 + by * d1 + bz * d2
+                tq = ny * r2 - nz * r1
+                stq[t] += w * tq
+                for j in range(nl):  # gs, gtq, gwn: the gradients of w sl, w tq, w nx (at fixed w)
+                    gy = ct * gny[j] - st * gnz[j] - bz * gth[j]
+                    gz = st * gny[j] + ct * gnz[j] + by * gth[j]
                     gM0[j] += w * gnx[j]
-                    gM1[j] += w * gby[j]
-                    gM2[j] += w * gbz[j]
+                    gM1[j] += w * gy
+                    gM2[j] += w * gz
+                    gs[j] = w * (gnx[j] * d0 + nx * gd0[j] + gy * d1 + by * gd1[j] + gz * d2 + bz * gd2[j])
+                    gtq[j] = w * (gny[j] * r2 + ny * gr2[j] - gnz[j] * r1 - nz * gr1[j])
+                    gwn[j] = w * gnx[j]
                 for j in range(n):
                     gM0[j] += nx * dw[j]
                     gM1[j] += by * dw[j]
                     gM2[j] += bz * dw[j]
-                # sliding: K[bt] += w sl, K[t] -= w sl
-                sl = nx * d0 + by * d1 + bz * d2
-                for j in range(nl):
-                    gs[j] = w * (gnx[j] * d0 + nx * gd0[j] + gby[j] * d1 + by * gd1[j] + gbz[j] * d2 + bz * gd2[j])
-                for j in range(n):
                     gs[j] += sl * dw[j]
+                    gtq[j] += tq * dw[j]
+                    gwn[j] += nx * dw[j]
                 for j in range(nl):
                     dKl[bt, j] += gs[j]
                     dKl[t, j] -= gs[j]
-                # torsional coupling and the tube's own rows: K[ot + i] += w (tq ta_i + nx tv_i)
-                tq = ny * r2 - nz * r1
-                for j in range(nl):
-                    gtq[j] = gny[j] * r2 + ny * gr2[j] - gnz[j] * r1 - nz * gr1[j]
-                stq[t] += w * tq
-                for j in range(nl):  # gtq, gs: the gradients of w tq, w nx
-                    gtq[j] *= w
-                    gs[j] = w * gnx[j]
-                for j in range(n):
-                    gtq[j] += tq * dw[j]
-                    gs[j] += nx * dw[j]
-                for j in range(nl):
                     gstq[t, j] += gtq[j]
                 for i in range(m):
                     r = lt + i
+                    a_i = ta[i]
+                    v_i = tv[i]
                     for j in range(nl):
-                        dKl[r, j] += ta[i] * gtq[j] + tv[i] * gs[j]
+                        dKl[r, j] += a_i * gtq[j] + v_i * gwn[j]
                     ev = w * (tq * tv[i] + nx * td[i])
                     for j in range(n):
                         dKl[r, j] += ev * rt[j]
