@@ -247,3 +247,18 @@ def test_three_tube_equilibrium_matches_cosserat(three, k):
     errors = (np.linalg.norm(tip - ref.tip_position), np.abs(tau[:3] - ref.tau_b[:3]).max(),
               np.abs(tau[3:] - ref.tau_b[3:]).max())
     assert errors[0] < 1e-7 and errors[1] < 1e-5 and errors[2] < 1e-6, errors
+
+
+def test_both_variants_give_the_same_shape_and_base_torques(three):
+    """K_s and K_a coincide in the two variants (docs/model.md §5.2): the same equilibrium shape and
+    tau_a; only the insertion forces differ."""
+    q_b, force, frame, gravity = CASES[2]
+    out = []
+    for variant in ("energy", "projection"):
+        model = StaticModel(three.with_discretisation(basis_order=2), frame, variant, gravity=gravity)
+        q = _solve_shape(model, np.array(q_b), np.array(force))
+        out.append((q, model.residual(q, np.array(force))))
+    (qe, Re), (qp, Rp) = out
+    assert np.abs(qe - qp).max() < 1e-9 * np.abs(qe).max()
+    assert np.abs(Re[3:6] - Rp[3:6]).max() < 1e-10
+    assert np.abs(Re[:3] - Rp[:3]).max() > 1e-4
