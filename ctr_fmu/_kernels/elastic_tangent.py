@@ -80,23 +80,15 @@ def _strain_gradient(out, loc, q, ip, b, mode, m, vec, dvec, rate, n):
 
 
 @njit(inline="always")
-def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate, n):
-    """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``."""
+def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate):
+    """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``
+    (``rate`` zero beyond the D columns)."""
     for i in range(m):
         r = r0 + i
         v = vec[i]
-        for j in range(nl):
-            dKl[r, j] += v * gs[j]
         e = sv * dvec[i]
-        for j in range(n):
-            dKl[r, j] += e * rate[j]
-
-
-@njit(inline="always")
-def _add_rate(out, n, c, rate):
-    """``out[D_j] -= c dX/dD_j``: the D part of the gradient of ``-k^o(X)`` (c: the precurvature's X-derivative)."""
-    for j in range(n):
-        out[j] -= c * rate[j]
+        for j in range(nl):
+            dKl[r, j] += v * gs[j] + e * rate[j]
 
 
 @njit
@@ -132,14 +124,14 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
             gstq[t, j] = 0.0
         th0[t] = angle_gradient(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], dA[t], work2) if exterior else 0.0
     gk0, gk1, gk2, gd0, gd1, gd2 = G[0], G[1], G[2], G[3], G[4], G[5]
-    gmx, gmy, gmz, ge, gde, gs = G[6], G[7], G[8], G[9], G[10], G[11]
+    gmx, gmy, gmz, ge, gde = G[6], G[7], G[8], G[9], G[10]
     gM0, gM1, gM2 = G[12], G[13], G[14]
     gth, gt1, gt2, gr1, gr2 = G[15], G[16], G[17], G[18], G[19]
     gnx, gny, gnz, gwn, gtq = G[20], G[21], G[22], G[23], G[24]
     gs1, gs2 = G[26], G[27]
-    dw, rb, rt = G[28], G[29], G[30]  # 1/2 dh/dD_j, dX_b/dD_j, dX_t/dD_j
+    dw, rb, rt = G[28], G[29], G[30]  # 1/2 dh/dD_j, dX_b/dD_j, dX_t/dD_j: zero beyond the D columns
     need_d = variant_energy or nb > 1
-    for r in range(6):  # the backbone's strains (zero outside their block and the D columns)
+    for r in (0, 1, 2, 3, 4, 5, 28, 29, 30):  # the backbone's strains: zero outside their block and D
         for j in range(nl):
             G[r, j] = 0.0
     for j in range(n):
@@ -168,36 +160,29 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     d2 = _strain_gradient(gd2, n + 2 * m, q, ip, bb, 2, m, der, der2, rb, n)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
-            ddky0, ddkz0 = precurvature_second(fp, bt, Xb)
             mx = GJb * k0
             my = EIb * (k1 - ky0)
             mz = EIb * (k2 - kz0)
-            for j in range(nl):
-                gmx[j] = GJb * gk0[j]
-                gmy[j] = EIb * gk1[j]
-                gmz[j] = EIb * gk2[j]
-            _add_rate(gmy, n, EIb * dky0, rb)
-            _add_rate(gmz, n, EIb * dkz0, rb)
             M0 = mx
             M1 = my
             M2 = mz
-            for j in range(nl):
-                gM0[j] = w * gmx[j]
-                gM1[j] = w * gmy[j]
-                gM2[j] = w * gmz[j]
-            for j in range(n):
-                gM0[j] += mx * dw[j]
-                gM1[j] += my * dw[j]
-                gM2[j] += mz * dw[j]
+            for j in range(nl):  # the moments' gradients, and those of w M_a (the backbone's rows)
+                gmx[j] = GJb * gk0[j]
+                gmy[j] = EIb * (gk1[j] - dky0 * rb[j])
+                gmz[j] = EIb * (gk2[j] - dkz0 * rb[j])
+                gM0[j] = w * gmx[j] + mx * dw[j]
+                gM1[j] = w * gmy[j] + my * dw[j]
+                gM2[j] = w * gmz[j] + mz * dw[j]
             if variant_energy:
                 e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
                 de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
+                ddky0, ddkz0 = precurvature_second(fp, bt, Xb)
+                c0 = my * dky0 + mz * dkz0
+                c1 = my * ddky0 + mz * ddkz0
                 for j in range(nl):
-                    ge[j] = mx * gk0[j] + my * gk1[j] + mz * gk2[j]
+                    ge[j] = mx * gk0[j] + my * gk1[j] + mz * gk2[j] - c0 * rb[j]
                     gde[j] = (gmx[j] * d0 + mx * gd0[j] + gmy[j] * (d1 - dky0) + my * gd1[j]
-                              + gmz[j] * (d2 - dkz0) + mz * gd2[j])
-                _add_rate(ge, n, my * dky0 + mz * dkz0, rb)
-                _add_rate(gde, n, my * ddky0 + mz * ddkz0, rb)
+                              + gmz[j] * (d2 - dkz0) + mz * gd2[j] - c1 * rb[j])
                 _grid_tangent(dKl, n, nl, dw, rb, w, e, de, ge, gde)
             # the inner tubes
             for t in range(bt + 1, n):
@@ -225,7 +210,6 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 r1 = ct * k1 + st * k2
                 r2 = -st * k1 + ct * k2
                 ay0, az0, day0, daz0 = precurvature(fp, t, Xt)
-                dday0, ddaz0 = precurvature_second(fp, t, Xt)
                 GJ = tube_constant(fp, t, FP_GJ)
                 EI = tube_constant(fp, t, FP_EI)
                 nx = GJ * (k0 + t1)
@@ -237,10 +221,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     gr1[j] = ct * gk1[j] + st * gk2[j] + r2 * gth[j]
                     gr2[j] = -st * gk1[j] + ct * gk2[j] - r1 * gth[j]
                     gnx[j] = GJ * (gk0[j] + gt1[j])
-                    gny[j] = EI * gr1[j]
-                    gnz[j] = EI * gr2[j]
-                _add_rate(gny, n, EI * day0, rt)
-                _add_rate(gnz, n, EI * daz0, rt)
+                    gny[j] = EI * (gr1[j] - day0 * rt[j])
+                    gnz[j] = EI * (gr2[j] - daz0 * rt[j])
                 # the backbone's rows take w R_x(theta) m_t, the sliding K[bt] += w sl, K[t] -= w sl,
                 # the coupling stq += w tq and the tube's own rows K[ot + i] += w (tq ta_i + nx tv_i)
                 M0 += nx
@@ -249,35 +231,26 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 sl = nx * d0 + by * d1 + bz * d2
                 tq = ny * r2 - nz * r1
                 stq[t] += w * tq
-                for j in range(nl):  # gs, gtq, gwn: the gradients of w sl, w tq, w nx (at fixed w)
+                for j in range(nl):  # gsl, gtq, gwn: the gradients of w sl, w tq, w nx
                     gy = ct * gny[j] - st * gnz[j] - bz * gth[j]
                     gz = st * gny[j] + ct * gnz[j] + by * gth[j]
-                    gM0[j] += w * gnx[j]
-                    gM1[j] += w * gy
-                    gM2[j] += w * gz
-                    gs[j] = w * (gnx[j] * d0 + nx * gd0[j] + gy * d1 + by * gd1[j] + gz * d2 + bz * gd2[j])
-                    gtq[j] = w * (gny[j] * r2 + ny * gr2[j] - gnz[j] * r1 - nz * gr1[j])
-                    gwn[j] = w * gnx[j]
-                for j in range(n):
-                    gM0[j] += nx * dw[j]
-                    gM1[j] += by * dw[j]
-                    gM2[j] += bz * dw[j]
-                    gs[j] += sl * dw[j]
-                    gtq[j] += tq * dw[j]
-                    gwn[j] += nx * dw[j]
-                for j in range(nl):
-                    dKl[bt, j] += gs[j]
-                    dKl[t, j] -= gs[j]
+                    dj = dw[j]
+                    gM0[j] += w * gnx[j] + nx * dj
+                    gM1[j] += w * gy + by * dj
+                    gM2[j] += w * gz + bz * dj
+                    gsl = w * (gnx[j] * d0 + nx * gd0[j] + gy * d1 + by * gd1[j] + gz * d2 + bz * gd2[j]) + sl * dj
+                    dKl[bt, j] += gsl
+                    dKl[t, j] -= gsl
+                    gtq[j] = w * (gny[j] * r2 + ny * gr2[j] - gnz[j] * r1 - nz * gr1[j]) + tq * dj
+                    gwn[j] = w * gnx[j] + nx * dj
                     gstq[t, j] += gtq[j]
                 for i in range(m):
                     r = lt + i
                     a_i = ta[i]
                     v_i = tv[i]
-                    for j in range(nl):
-                        dKl[r, j] += a_i * gtq[j] + v_i * gwn[j]
                     ev = w * (tq * tv[i] + nx * td[i])
-                    for j in range(n):
-                        dKl[r, j] += ev * rt[j]
+                    for j in range(nl):
+                        dKl[r, j] += a_i * gtq[j] + v_i * gwn[j] + ev * rt[j]
                 if variant_energy:
                     et = 0.5 * ((k0 + t1) * nx + (r1 - ay0) * ny + (r2 - az0) * nz)
                     s1 = ct * d1 + st * d2 + t1 * r2
@@ -285,21 +258,20 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     de = nx * (d0 + t2) + ny * (s1 - day0) + nz * (s2 - daz0)
                     u1 = -st * d1 + ct * d2
                     u2 = ct * d1 + st * d2
+                    dday0, ddaz0 = precurvature_second(fp, t, Xt)
+                    c0 = ny * day0 + nz * daz0
                     for j in range(nl):
-                        gs1[j] = ct * gd1[j] + st * gd2[j] + u1 * gth[j] + r2 * gt1[j] + t1 * gr2[j]
-                        gs2[j] = -st * gd1[j] + ct * gd2[j] - u2 * gth[j] - r1 * gt1[j] - t1 * gr1[j]
-                        ge[j] = nx * (gk0[j] + gt1[j]) + ny * gr1[j] + nz * gr2[j]
-                    _add_rate(ge, n, ny * day0 + nz * daz0, rt)
-                    _add_rate(gs1, n, dday0, rt)
-                    _add_rate(gs2, n, ddaz0, rt)
+                        gs1[j] = ct * gd1[j] + st * gd2[j] + u1 * gth[j] + r2 * gt1[j] + t1 * gr2[j] - dday0 * rt[j]
+                        gs2[j] = -st * gd1[j] + ct * gd2[j] - u2 * gth[j] - r1 * gt1[j] - t1 * gr1[j] - ddaz0 * rt[j]
+                        ge[j] = nx * (gk0[j] + gt1[j]) + ny * gr1[j] + nz * gr2[j] - c0 * rt[j]
                     for j in range(nl):
                         gde[j] = (gnx[j] * (d0 + t2) + nx * (gd0[j] + gt2[j]) + gny[j] * (s1 - day0) + ny * gs1[j]
                                   + gnz[j] * (s2 - daz0) + nz * gs2[j])
                     _grid_tangent(dKl, n, nl, dw, rt, w, et, de, ge, gde)
-            _local_rows(dKl, n, m, val, der, w * M0, gM0, nl, rb, n)
+            _local_rows(dKl, n, m, val, der, w * M0, gM0, nl, rb)
             if width == 3:
-                _local_rows(dKl, n + m, m, val, der, w * M1, gM1, nl, rb, n)
-                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, gM2, nl, rb, n)
+                _local_rows(dKl, n + m, m, val, der, w * M1, gM1, nl, rb)
+                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, gM2, nl, rb)
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
         gr = r if r < n else ob + r - n
