@@ -7,7 +7,7 @@ from scipy.integrate import quad, solve_ivp
 
 import ctr_fmu
 from ctr_fmu._kernels.bases import evaluate
-from ctr_fmu._kernels.layout import B13, FP_C, FP_S, model_arrays
+from ctr_fmu._kernels.layout import FP_C, FP_S, model_arrays
 from ctr_fmu._kernels.residual import StaticModel
 
 
@@ -118,6 +118,7 @@ def test_summed_sliding_rows_projection_variant_eq15(robot, force):
     # backbone bending curvature just outside the orifice, k_z(D1+) = phi(D1) . q13_z
     a = model_arrays(eq.robot)
     order = eq.robot.discretisation.basis_order[2]
+    B13 = a.block_names.index("q13")  # tube 1's Kirchhoff block in S3
     phi = evaluate(eq.robot.discretisation.basis, [eq.q_b[0]], a.fp[FP_C + B13], a.fp[FP_S + B13], order)[0][0]
     sl = a.block_slices[B13]
     kz = phi @ eq.q[sl][2 * (order + 1):]

@@ -72,7 +72,7 @@ def _gvs_rows(robot, label, repeats, reference_tips):
         eq_warm = forward(robot, shifted, force, guess=eq_warm)  # a tracked state carries its Jacobian
         warm.append(median_time(lambda: forward(robot, TABLE2_Q_B, force, guess=eq_warm), repeats))
         err.append(np.linalg.norm(eq.tip_position - tip_ref))
-    print(f"GVS {label:<28} n = {model.nq - 4:>3}: residual {t_res * 1e6:8.1f} us | residual + Jacobian "
+    print(f"GVS {label:<28} n = {model.nq - model.n_act:>3}: residual {t_res * 1e6:8.1f} us | residual + Jacobian "
           f"{t_jac * 1e3:6.2f} ms | cold solve {np.median(cold) * 1e3:6.2f} ms (max {max(cold) * 1e3:.2f}) | "
           f"warm solve {np.median(warm) * 1e3:6.2f} ms | worst tip error {max(err):.1e} m")
     print(f"    analytic Jacobian (all {model.nq} columns) {t_an * 1e6:7.1f} us = {t_an / t_res:4.1f} residuals | "
