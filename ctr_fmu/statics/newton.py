@@ -1,8 +1,8 @@
 """A bounded, damped quasi-Newton solver for square systems F(x) = 0.
 
 Newton steps with the exact Jacobian, reused between iterations through Broyden's rank-one update
-while each of its steps at least halves the residual, refreshed when it does not; a backtracking
-line search on ``|F|^2`` guards every step. When even the exact Jacobian's step finds no descent, the
+while it keeps making progress, refreshed when it does not; a backtracking line search on
+``|F|^2`` guards every step. When even the exact Jacobian's step finds no descent, the
 minimum-norm (truncated SVD) step is tried before giving up: it leaves out the directions a nearly
 singular Jacobian cannot resolve (e.g. the higher coefficients of a section of nearly zero length).
 Iterations and wall time are bounded, and the result always says whether it converged and how small
@@ -20,14 +20,10 @@ from scipy.linalg.blas import dger as _ger
 from scipy.linalg.lapack import dgetrf as _getrf
 from scipy.linalg.lapack import dgetrs as _getrs
 
-__all__ = ["BROYDEN_CONTRACTION", "MIN_NORM_RCOND", "NewtonResult", "solve"]
+__all__ = ["MIN_NORM_RCOND", "NewtonResult", "solve"]
 
 
 MIN_NORM_RCOND = 1e-13
-# an approximate (Broyden) Jacobian's step must at least halve the residual, else the exact one is
-# computed: a stale Jacobian that only creeps (the three-tube warm start: 14 Broyden steps where 3
-# exact ones do) costs more than one refresh
-BROYDEN_CONTRACTION = 0.5
 
 
 @dataclass
@@ -98,9 +94,8 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
 
 
 def _line_search(fun, x, step, norm, scale, exact):
-    """Backtracking on ``|F|^2``: halving down to 1/64 with an exact Jacobian; with an approximate
-    one the full step only, accepted if it contracts the residual by ``BROYDEN_CONTRACTION`` (else
-    the Jacobian is refreshed).
+    """Backtracking on ``|F|^2``: halving down to 1/64 with an exact Jacobian, the full step only
+    with an approximate one (it is refreshed instead).
     Returns ``(accepted, x_new, f_new, norm_new)``."""
     lam = 1.0
     while step is not None and lam >= 1.0 / 64:
@@ -109,7 +104,7 @@ def _line_search(fun, x, step, norm, scale, exact):
         # numpy.linalg.norm's sqrt(f . f), without its overhead; a trial far off may overflow (inf or
         # nan, no warning from the dot product): rejected below
         norm_new = math.sqrt(float(f_new @ f_new)) / scale
-        if math.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam if exact else BROYDEN_CONTRACTION) * norm:
+        if math.isfinite(norm_new) and norm_new < (1.0 - 1e-4 * lam) * norm:
             return True, x_new, f_new, norm_new
         if not exact:
             break
