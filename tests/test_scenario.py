@@ -10,13 +10,16 @@ from ctr_fmu.intervention.config import load_scenario
 from ctr_fmu.intervention.scenario import run
 
 
-def reduced_scenario(folder, tiny=False, realistic=False):
-    """The default scenario with fewer palpation moves and steps and a shorter control run
-    (``tiny``: three palpation moves and five control steps), on the chain check's conditions (GVS
-    plant, noise-free readings, no friction) unless ``realistic`` (the default file's noise and
-    friction, on the GVS plant: the rigid-link plant is for the scripts)."""
-    text = (MODELS / "scenario.toml").read_text()
-    text = text.replace('robot = "table1-cubic.toml"', f'robot = "{(MODELS / "table1-cubic.toml").as_posix()}"')
+def reduced_scenario(folder, tiny=False, realistic=False, source="scenario.toml"):
+    """The default scenario (or the shipped scenario file ``source``) with fewer palpation moves and
+    steps and a shorter control run (``tiny``: three palpation moves and five control steps), on the
+    chain check's conditions (GVS plant, noise-free readings, no friction) unless ``realistic`` (the
+    file's noise and friction, on the GVS plant: the rigid-link plant is for the scripts)."""
+    text = (MODELS / source).read_text()
+    robot = load_scenario(MODELS / source).robot_file.name
+    old = f'robot = "{robot}"'
+    assert old in text, old
+    text = text.replace(old, f'robot = "{(MODELS / robot).as_posix()}"')
     chain = () if realistic else (("reading_noise_n = 0.001 ", "reading_noise_n = 0.0 "),
                                   ("friction_n = 0.1 ", "friction_n = 0.0 "))
     for old, new in (("steps_per_move = 6", "steps_per_move = 5"), ("duration_s = 1.2", "duration_s = 0.6"),
@@ -25,7 +28,7 @@ def reduced_scenario(folder, tiny=False, realistic=False):
         text = text.replace(old, new)
     if tiny:
         text = text.replace(", [0.0, -4.0]", "").replace(", [-4.0, 0.0]", "").replace("duration_s = 0.6", "duration_s = 0.1")
-    path = folder / "scenario.toml"
+    path = folder / source
     path.write_text(text)
     return path
 

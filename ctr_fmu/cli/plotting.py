@@ -12,7 +12,7 @@ __all__ = ["plot_perception", "plot_robots", "plot_tracking"]
 
 
 def plot_robots(equilibria, path, labels=None, title="CTR equilibria"):
-    """Draw each equilibrium's backbone in 3-D (mm): outer tube green, inner tube red, orifice marked."""
+    """Draw each equilibrium's backbone in 3-D (mm): outer tube green, inner tube red (tubes between orange), orifice marked."""
     fig = plt.figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
     for k, eq in enumerate(equilibria):
@@ -24,12 +24,16 @@ def plot_robots(equilibria, path, labels=None, title="CTR equilibria"):
 
 
 def _draw_tubes(ax, eq, legend: bool) -> np.ndarray:
-    """The inner tube (red) and the outer tube (green) of an equilibrium; returns the inner one (mm)."""
+    """Every tube of an equilibrium along their shared backbone: the outermost green and thickest,
+    the innermost red, the ones between orange; returns the innermost one (mm)."""
+    n = eq.robot.n_tubes
     inner = eq.backbone(120) * 1e3
-    outer = eq.outer_backbone(80) * 1e3
+    for j in range(n - 1):
+        tube = eq.tube_backbone(j, 80) * 1e3
+        colour, label = ("tab:green", "outer tube") if j == 0 else ("tab:orange", f"tube {j + 1}")
+        ax.plot(tube[:, 0], tube[:, 1], tube[:, 2], color=colour, lw=3.5 - 1.2 * j / max(n - 2, 1), alpha=0.8,
+                label=label if legend else None)
     ax.plot(inner[:, 0], inner[:, 1], inner[:, 2], color="tab:red", lw=1.5, label="inner tube" if legend else None)
-    ax.plot(outer[:, 0], outer[:, 1], outer[:, 2], color="tab:green", lw=3.5, alpha=0.8,
-            label="outer tube" if legend else None)
     return inner
 
 

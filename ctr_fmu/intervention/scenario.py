@@ -178,14 +178,16 @@ class Intervention:
 
 def choose_method(cfg: ScenarioConfig) -> tuple[str, str]:
     """The estimator the conditions call for, and why (``navigation.method = "auto"``): ``summed``
-    when the plant has inter-tube axial friction (it cancels in ``tau_D1 + tau_D2``, the sum
-    ``summed`` fits: docs/intervention.md, "The friction study"), else ``lm`` (all four readings)."""
+    when the plant has inter-tube axial friction (it cancels in ``tau_D1 + ... + tau_DN``, the sum
+    ``summed`` fits: docs/intervention.md, "The friction study"), else ``lm`` (all 2N readings)."""
     if cfg.method != "auto":
         return cfg.method, "set by the scenario's navigation.method"
+    n = cfg.robot.n_tubes
+    total = " + ".join(f"tau_D{j + 1}" for j in range(n))
     if cfg.friction > 0:
-        return "summed", (f"the plant has inter-tube axial friction ({cfg.friction:g} N): it cancels in tau_D1 + tau_D2, "
+        return "summed", (f"the plant has inter-tube axial friction ({cfg.friction:g} N): it cancels in {total}, "
                           "which summed fits, while lm would read it as a tip force")
-    return "lm", "no friction in the plant: lm uses all four readings"
+    return "lm", f"no friction in the plant: lm uses all {2 * n} readings"
 
 
 def configure(cfg: ScenarioConfig, plant: str | None = None, reading_noise: float | None = None,
@@ -201,7 +203,7 @@ def configure(cfg: ScenarioConfig, plant: str | None = None, reading_noise: floa
         noise = check_finite("reading_noise (N)", reading_noise)
         if noise < 0:
             raise InvalidInputError("reading_noise (N)", noise, ">= 0 N")
-        cfg = replace(cfg, reading_std=reading_std(noise, cfg.lever_arm))
+        cfg = replace(cfg, reading_std=reading_std(noise, cfg.lever_arm, cfg.robot.n_tubes))
     if friction is not None:
         level = check_finite("friction (N)", friction)
         if level < 0:
@@ -219,10 +221,11 @@ def describe_conditions(job: Intervention) -> list[str]:
     cfg = job.cfg
     plant = "GVS model (the estimator's own: a chain check)" if job.plant_kind == "gvs" else \
         f"Pinocchio rigid-link model, {cfg.rigid_link_links} links (reference/rigid_link.py)"
-    std, mean = cfg.reading_std, cfg.reading_std_mean
+    std, mean, n = cfg.reading_std, cfg.reading_std_mean, cfg.robot.n_tubes
     return [f"plant: {plant} in contact with the true sphere; estimator, inverse kinematics and controller: GVS model",
-            f"readings: noise {std[0]:g} N, {std[2]:g} N m per sample (seed {cfg.noise_seed}), the mean of "
-            f"{cfg.samples_per_reading} samples per pose: {mean[0]:.3g} N, {mean[2]:.3g} N m",
+            f"readings ({2 * n}: {n} insertion forces, {n} torques): noise {std[0]:g} N, {std[n]:g} N m per sample "
+            f"(seed {cfg.noise_seed}), the mean of {cfg.samples_per_reading} samples per pose: {mean[0]:.3g} N, "
+            f"{mean[n]:.3g} N m",
             f"friction: inter-tube axial Coulomb friction {cfg.friction:g} N",
             f"estimator: {job.method} ({job.method_reason})"]
 

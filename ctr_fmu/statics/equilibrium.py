@@ -77,10 +77,18 @@ class Equilibrium:
 
     def outer_backbone(self, num: int = 50) -> np.ndarray:
         """``(num, 3)`` positions along tube 1 from its base to its tip (shares the innermost tube's backbone)."""
+        return self.tube_backbone(0, num)
+
+    def tube_backbone(self, j: int, num: int = 50) -> np.ndarray:
+        """``(num, 3)`` positions along tube ``j + 1`` (0: the outermost) from its base to its tip:
+        the innermost tube's backbone over the material abscissae ``X + DN - D(j+1)`` that tube
+        covers (the tubes share one backbone, docs/ntubes.md)."""
         a = model_arrays(self.robot)
         n = self.robot.n_tubes
-        dD = self.q_b[n - 1] - self.q_b[0]
-        X2 = np.linspace(0.0, self.robot.outer.length, int(num)) + dD
+        if not 0 <= j < n:
+            raise IndexError(f"tube index {j} outside 0..{n - 1}")
+        dD = self.q_b[n - 1] - self.q_b[j]
+        X2 = np.linspace(0.0, self.robot.tubes[j].length, int(num)) + dD
         out = np.zeros((X2.size, 3))
         backbone_positions(self.q, a.ip, a.fp, self.frames, X2, out)
         return out
