@@ -84,3 +84,17 @@ def test_three_tube_intervention_around_the_rigid_link_plant(tmp_path):
     # the plant really differs from the estimator's model (it is not the chain check)
     rows = [r for r in job.log.rows if r["stage"] == "navigation"][:5]
     assert max(np.abs(r["est_tip"] - r["true_tip"]).max() for r in rows) > 1e-7
+
+
+def test_overrides_and_conditions_name_every_tube():
+    """``--reading-noise-n`` gives the 2N = 6 readings their noise (forces N, torques N x lever arm),
+    and the printed conditions read the torque noise from the torque rows."""
+    from dataclasses import replace
+
+    from ctr_fmu.intervention.scenario import Intervention, configure, describe_conditions
+
+    cfg = configure(load_scenario(MODELS / SOURCE), reading_noise=0.002)
+    assert np.allclose(cfg.reading_std, [0.002] * 3 + [2e-5] * 3)
+    lines = describe_conditions(Intervention(replace(cfg, plant="gvs")))
+    assert "6: 3 insertion forces, 3 torques" in lines[1] and "0.002 N, 2e-05 N m per sample" in lines[1]
+    assert "tau_D1 + tau_D2 + tau_D3" in lines[3]
