@@ -98,3 +98,15 @@ def test_overrides_and_conditions_name_every_tube():
     lines = describe_conditions(Intervention(replace(cfg, plant="gvs")))
     assert "6: 3 insertion forces, 3 torques" in lines[1] and "0.002 N, 2e-05 N m per sample" in lines[1]
     assert "tau_D1 + tau_D2 + tau_D3" in lines[3]
+
+
+def test_friction_between_every_pair_cancels_in_the_summed_estimate():
+    """0.1 N of friction between each pair of neighbouring tubes along the three-tube navigation (GVS
+    plant, noise-free readings): summed, which fits tau_D1 + tau_D2 + tau_D3, is at the solver's
+    tolerance; lm, which fits the three insertion readings apart, takes the friction for a tip force."""
+    from ctr_fmu.validation.intervention_study import friction_bias
+
+    row = friction_bias(MODELS / SOURCE, 0.1)
+    assert row["summed"]["max_n"] < 1e-6 and row["summed"]["flagged"] == 0
+    assert row["lm"]["max_n"] > 0.05
+    assert np.allclose(row["relative_rotations_deg"], [(60.0, 60.0), (120.0, 120.0)], atol=1e-6)

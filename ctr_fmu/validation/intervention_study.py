@@ -89,8 +89,10 @@ def friction_bias(scenario, level: float) -> dict:
             for m, tr in trackers.items():
                 e = tr.step(r["q_b"], r["reading"])
                 est[m].append((e.tip_force - r["true_force"], e.converged))
-    rel = np.degrees([r["q_b"][3] - r["q_b"][2] for r in job.log.rows])
-    out = {"level_n": level, "steps": len(job.log.rows), "relative_rotation_deg": (float(rel.min()), float(rel.max()))}
+    n = cfg.robot.n_tubes
+    rel = np.degrees([r["q_b"][n + 1:] - r["q_b"][n] for r in job.log.rows])  # (steps, N - 1): a2 - a1 .. aN - a1
+    spans = [(float(rel[:, j].min()), float(rel[:, j].max())) for j in range(n - 1)]
+    out = {"level_n": level, "steps": len(job.log.rows), "relative_rotation_deg": spans[0], "relative_rotations_deg": spans}
     for m, e in est.items():
         bias = np.array([b for b, _ in e])
         out[m] = {"bias": bias, "max_n": float(np.linalg.norm(bias, axis=1).max()),
@@ -101,8 +103,9 @@ def friction_bias(scenario, level: float) -> dict:
 def _friction(args) -> int:
     rows = [friction_bias(args.scenario, level) for level in args.levels]
     r0 = rows[0]
+    spans = ", ".join(f"a{j + 2} - a1 {lo:.0f} to {hi:.0f} deg" for j, (lo, hi) in enumerate(r0["relative_rotations_deg"]))
     print(f"navigation of {args.scenario} on the GVS plant, noise-free readings, {r0['steps']} steps, relative tube "
-          f"rotation a2 - a1 {r0['relative_rotation_deg'][0]:.0f} to {r0['relative_rotation_deg'][1]:.0f} deg")
+          f"rotation {spans}")
     head = ["friction N", "lm bias max N", "lm bias rms N", "lm flagged", "summed bias max N", "summed bias rms N",
             "summed flagged"]
     print("| " + " | ".join(head) + " |")
