@@ -110,3 +110,19 @@ def test_friction_between_every_pair_cancels_in_the_summed_estimate():
     assert row["summed"]["max_n"] < 1e-6 and row["summed"]["flagged"] == 0
     assert row["lm"]["max_n"] > 0.05
     assert np.allclose(row["relative_rotations_deg"], [(60.0, 60.0), (120.0, 120.0)], atol=1e-6)
+
+
+def test_fmu_warm_up_path_takes_every_tube():
+    """``--fmu`` builds the units with a warm-up along two poses (ctr_fmu.cosim.fmubuild): they have
+    2N base kinematics, are feasible and solve for the three-tube robot, and are the former constants
+    for Table I."""
+    import ctr_fmu
+    from ctr_fmu.cosim.fmubuild import warm_up_path
+
+    (q0, f0), (q1, f1) = warm_up_path(ctr_fmu.load_robot(MODELS / "table1.toml"))
+    assert np.array_equal(q0, [0.04, 0.075, 0.1, -0.1]) and np.allclose(q1, [0.04, 0.076, 0.15, -0.05])
+    robot = ctr_fmu.load_robot(MODELS / "three-tube.toml")
+    (q0, f0), (q1, f1) = warm_up_path(robot)
+    assert q0.size == q1.size == 6
+    cold = ctr_fmu.forward(robot, q0, f0)
+    assert cold.converged and ctr_fmu.forward(robot, q1, f1, guess=cold).converged

@@ -44,7 +44,8 @@ from ..statics.forward import forward
 from .components import OK, ContactRobotUnit, EnvironmentUnit, EstimatorUnit, RobotUnit
 
 __all__ = ["FMI_VERSIONS", "FMU_LAYERS", "MODELS", "RUNTIME_REQUIREMENTS", "SCRIPTS", "SLAVE_CLASSES", "SOURCE_STAMP",
-           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "layer_sources", "package_name", "warm_up"]
+           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "layer_sources", "package_name", "warm_up",
+           "warm_up_path"]
 
 MODELS = {"estimator": "CtrEstimator", "robot": "CtrRobot", "contact": "CtrContactRobot",
           "environment": "CtrEnvironment"}  # unit -> modelIdentifier
@@ -259,8 +260,7 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
             raise RuntimeError(f"warm-up of the environment unit failed: {u.drain()}")
         return
     robot = load_robot(robot_file)
-    path = [(np.array([0.04, 0.075, 0.1, -0.1]), np.zeros(3)),  # (q_b, tip force): a quasi-static history,
-            (np.array([0.04, 0.076, 0.15, -0.05]), np.array([0.01, -0.01, 0.005]))]  # as "summed" needs
+    path = warm_up_path(robot)
     _compile(unit, robot, path)
     if unit == "contact":
         _warm_up_contact(robot, robot_file, path[0][0])
@@ -273,6 +273,20 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
                                   if unit == "estimator" else force]) for q_b, force in path]
         if not _drive(u, inputs):
             raise RuntimeError(f"warm-up of the {unit} unit ({variant}) failed: {u.drain()}")
+
+
+def warm_up_path(robot) -> list:
+    """Two ``(q_b, tip force)`` poses of a quasi-static history (as "summed" needs) for a robot of
+    N tubes: the nominal insertion with the innermost tube 5 mm, then 4 mm, further out, base
+    rotations alternating +-0.1 rad, then turned by 0.05 rad; a small tip force on the second
+    (two tubes, Table I: D = (40, 75), (40, 76) mm, a = (0.1, -0.1), (0.15, -0.05) rad)."""
+    n = robot.n_tubes
+    d0 = np.array(robot.nominal_d, dtype=float)
+    d0[-1] -= 0.005
+    d1 = d0.copy()
+    d1[-1] += 0.001
+    a0 = 0.1 * (-1.0) ** np.arange(n)
+    return [(np.concatenate([d0, a0]), np.zeros(3)), (np.concatenate([d1, a0 + 0.05]), np.array([0.01, -0.01, 0.005]))]
 
 
 def _compile(unit: str, robot, path) -> None:
