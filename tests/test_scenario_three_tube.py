@@ -126,3 +126,16 @@ def test_fmu_warm_up_path_takes_every_tube():
     assert q0.size == q1.size == 6
     cold = ctr_fmu.forward(robot, q0, f0)
     assert cold.converged and ctr_fmu.forward(robot, q1, f1, guess=cold).converged
+
+
+def test_the_intervention_system_file_wires_every_tube():
+    """``build-ssp --system intervention`` on a three-tube scenario: the robot's six readings and
+    the six q_b they belong to go to the estimator, the controller's six q_b to the robot."""
+    from ctr_fmu.intervention.system import controller_connections, intervention_connections
+
+    links = intervention_connections(3)
+    assert ("robot", "tau_D3_N", "estimator", "tau_D3_N") in links and ("robot", "tau_a3_Nm", "estimator", "tau_a3_Nm") in links
+    assert ("robot", "readings_a3_rad", "estimator", "a3_rad") in links
+    assert len(links) == 3 * 6 and intervention_connections() == intervention_connections(2) != links
+    to_robot = [inp for start, _, end, inp in controller_connections(3) if (start, end) == ("controller", "robot")]
+    assert to_robot == ["D1_m", "D2_m", "D3_m", "a1_rad", "a2_rad", "a3_rad"]

@@ -43,7 +43,7 @@ from ..cosim.fmu import MODELS as FMU_MODELS
 from ..cosim.fmu import build_fmu
 from ..cosim.master import Master
 from ..cosim.ssp import parameter_set, system_description
-from ..cosim.variables import Q_B, READING_STD, READINGS_Q_B, TAU_B, TIP_FORCE, TIP_POSITION
+from ..cosim.variables import TIP_FORCE, TIP_POSITION, q_b_rows, reading_std_names, readings_q_b_rows, tau_b_rows
 from ..model.description import load_robot, robot_files
 from ..statics.forward import forward
 from .blas import single_threaded_blas
@@ -70,17 +70,19 @@ def _names(rows) -> list[str]:
     return [name for name, _, _ in rows]
 
 
-def intervention_connections() -> list[tuple[str, str, str, str]]:
-    """``(start element, output, end element, input)`` between the two FMUs of the system file."""
-    links = [("robot", n, "estimator", n) for n in _names(TAU_B) + _names(READINGS_Q_B)]
-    links += [("robot", paired, "estimator", name) for paired, name in zip(_names(READINGS_Q_B), _names(Q_B))]
+def intervention_connections(n_tubes: int = 2) -> list[tuple[str, str, str, str]]:
+    """``(start element, output, end element, input)`` between the two FMUs of the system file of a
+    robot of ``n_tubes`` tubes (its 2N readings and base kinematics)."""
+    readings_q_b = _names(readings_q_b_rows(n_tubes))
+    links = [("robot", n, "estimator", n) for n in _names(tau_b_rows(n_tubes)) + readings_q_b]
+    links += [("robot", paired, "estimator", name) for paired, name in zip(readings_q_b, _names(q_b_rows(n_tubes)))]
     return links
 
 
-def controller_connections() -> list[tuple[str, str, str, str]]:
-    """The controller's connections, made by the master that runs the file: its ``q_b`` commands to
-    the robot, the estimator's tip force and position to it."""
-    return ([("controller", n, "robot", n) for n in _names(Q_B)]
+def controller_connections(n_tubes: int = 2) -> list[tuple[str, str, str, str]]:
+    """The controller's connections, made by the master that runs the file: its ``q_b`` commands (2N)
+    to the robot, the estimator's tip force and position to it."""
+    return ([("controller", n, "robot", n) for n in _names(q_b_rows(n_tubes))]
             + [("estimator", n, "controller", n) for n in _names(TIP_FORCE) + _names(TIP_POSITION)])
 
 
@@ -136,7 +138,7 @@ def controller_parameters(stage: StageThree, robot_name: str) -> dict:
     values |= {"path_period_s": float(plan.path.period), "desired_force_N": float(plan.path.force),
                "k_eff_N_per_m": float(plan.design.k_eff), "kp_gain": float(cfg.loop_gains[0]),
                "ki_gain": float(cfg.loop_gains[1]), "step_s": float(cfg.control_step)}
-    values |= {f"start_{name}": float(v) for name, v in zip(_names(Q_B), plan.start.q_b)}
+    values |= {f"start_{name}": float(v) for name, v in zip(_names(q_b_rows(cfg.robot.n_tubes)), plan.start.q_b)}
     return values
 
 
@@ -152,7 +154,7 @@ def controller_from_parameters(values: dict, robot_file) -> HybridControllerUnit
     design = design_force_loop(values["k_eff_N_per_m"], values["step_s"], values["kp_gain"], values["ki_gain"])
     centre = np.array([values[f"perceived_centre_{c}_m"] for c in "xyz"])
     unit = HybridControllerUnit(robot, centre, values["perceived_radius_m"], coefficients, path, design, None)
-    q_b = np.array([values[f"start_{name}"] for name in _names(Q_B)])
+    q_b = np.array([values[f"start_{name}"] for name in _names(q_b_rows(robot.n_tubes))])
     force = unit.field_magnitude(unit.radius - unit.distance) * path.direction(0.0)
     start = forward(robot, q_b, force, frame="spatial")
     if not start.converged:
@@ -174,14 +176,15 @@ def build_intervention_ssp(path, dest, progress=None) -> Path:
     dest.mkdir(parents=True, exist_ok=True)
     sources = {element: f"resources/{FMU_MODELS[unit]}.fmu" for element, unit in ELEMENTS.items()}
     robot_name = f"resources/{Path(cfg.robot_file).name}"
-    robot = contact_parameters(cfg.sphere, cfg.reading_std_mean, cfg.noise_seed + 1, stage.start_force)
+    n = cfg.robot.n_tubes
+    robot = contact_parameters(cfg.sphere, cfg.reading_std_mean, cfg.noise_seed + 1, stage.start_force, n)
     estimator = {"frame": "spatial", "method": stage.job.method}
     if np.all(cfg.reading_std_mean > 0):
-        estimator |= dict(zip(READING_STD, cfg.reading_std_mean.tolist()))
+        estimator |= dict(zip(reading_std_names(n), cfg.reading_std_mean.tolist()))
     parameters = {"robot": {k: _ssv_value(v) for k, v in robot.items()},
                   "estimator": {k: _ssv_value(v) for k, v in estimator.items()}}
-    ssd = system_description(cfg.name, sources, intervention_connections(), parameters, cfg.duration, cfg.control_step,
-                             open_inputs={"robot": _names(Q_B)},
+    ssd = system_description(cfg.name, sources, intervention_connections(n), parameters, cfg.duration, cfg.control_step,
+                             open_inputs={"robot": _names(q_b_rows(n))},
                              open_outputs={"estimator": _names(TIP_FORCE) + _names(TIP_POSITION)})
     out = dest / f"{cfg.name}.ssp"
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_ssp_") as tmp:
@@ -241,11 +244,12 @@ def ssp_master(ssp_path, workdir) -> Master:
     workdir = Path(workdir)
     system = read_ssp(ssp_path)
     m = Master(system["step"], algorithm="jacobi", on_fault="stop")
-    m.add_component("controller", Component(_controller(ssp_path, workdir)))
+    controller = _controller(ssp_path, workdir)
+    m.add_component("controller", Component(controller))
     with zipfile.ZipFile(ssp_path) as z:
         for element, (source, parameters) in system["components"].items():
             m.add_fmu(element, z.extract(source, workdir / element), parameters)
-    for start, out, end, inp in system["connections"] + controller_connections():
+    for start, out, end, inp in system["connections"] + controller_connections(controller.robot.n_tubes):
         m.connect(start, end, [(out, inp)])
     return m
 
@@ -273,12 +277,14 @@ def run_libcosim(ssp_path, steps: int | None = None, verbose: bool = False) -> d
     n_steps = round(system["stop_time"] / h) if steps is None else int(steps)
     log_output_level(CosimLogLevel.DEBUG if verbose else CosimLogLevel.WARNING)
     with tempfile.TemporaryDirectory(prefix="ctr_fmu_libcosim_") as tmp:
-        controller = Component(_controller(ssp_path, Path(tmp)), "controller")
+        unit = _controller(ssp_path, Path(tmp))
+        q_names = _names(q_b_rows(unit.robot.n_tubes))
+        controller = Component(unit, "controller")
         table = controller.variables
         ctrl_in = [table.vr(n) for n in _names(TIP_FORCE) + _names(TIP_POSITION)]
         ctrl_out = table.names("output")
         ctrl_out_vrs = [table.vr(n) for n in ctrl_out]
-        q_index = [ctrl_out.index(n) for n in _names(Q_B)]
+        q_index = [ctrl_out.index(n) for n in q_names]
         controller.instantiate()
         controller.setupExperiment(startTime=0.0, stopTime=n_steps * h)
         controller.enterInitializationMode()
@@ -302,7 +308,7 @@ def run_libcosim(ssp_path, steps: int | None = None, verbose: bool = False) -> d
             robot = execution.slave_index_from_instance_name("robot")
             estimator = execution.slave_index_from_instance_name("estimator")
             robot_vrs = {v.name.decode(): v.reference for v in execution.slave_variables(robot)}
-            robot_q = [robot_vrs[n] for n in _names(Q_B)]
+            robot_q = [robot_vrs[n] for n in q_names]
             estimator_vrs = {v.name.decode(): v.reference for v in execution.slave_variables(estimator)}
             read_vrs = [estimator_vrs[n] for n in _names(TIP_FORCE) + _names(TIP_POSITION)]
             for vr in read_vrs:
