@@ -28,26 +28,26 @@ from ..cosim.components import Component, EnvironmentUnit, EstimatorUnit, RobotU
 from ..cosim.injection import Injection
 from ..cosim.master import ALGORITHMS, FAULT_POLICIES, CosimResult, Master
 from ..cosim.runlog import events_path
-from ..cosim.variables import Q_B, READINGS_Q_B, TAU_B, TIP_FORCE, TIP_POSITION
+from ..cosim.variables import TIP_FORCE, TIP_POSITION, q_b_rows, readings_q_b_rows, tau_b_rows
 from ..errors import InvalidInputError, check_finite
-from ..model.description import read_toml
+from ..model.description import load_robot, read_toml
 from ..model.environment import SoftSphere
-from ..model.shipped import shipped_models
+from ..model.shipped import model_path, shipped_models
 
 __all__ = ["MODELS", "SYSTEMS", "Scenario", "add_parsers", "cmd_build_fmu", "cmd_build_ssp", "cmd_cosim", "load_faults",
-           "load_scenario", "plot_forces", "scenario_master"]
+           "load_scenario", "plot_forces", "scenario_master", "trajectory_keys"]
 
 MODELS = shipped_models()
 _TOP_KEYS = {"name", "robot", "step_s", "stop_time_s", "algorithm", "method", "shape_samples", "on_fault",
              "retries", "trajectory", "sphere"}
-_TRAJECTORY = (("d1_mm", 1e-3), ("d2_mm", 1e-3), ("a1_deg", math.pi / 180), ("a2_deg", math.pi / 180))
 _SPHERE_KEYS = {"centre_mm", "radius_mm", "force_coefficients_n_per_m_i"}
 _FAULT_KEYS = {"unit", "input", "start_s", "stop_s", "value", "offset"}
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A palpation scenario in SI units: waypoints ``times`` (s) and ``q_b`` rows (m, rad)."""
+    """A palpation scenario in SI units: waypoints ``times`` (s) and ``q_b`` rows (m, rad), each of
+    the 2N base kinematics ``D1..DN, a1..aN`` of the robot file's N tubes."""
 
     name: str
     robot_file: Path
@@ -59,8 +59,13 @@ class Scenario:
     on_fault: str
     retries: int
     times: tuple[float, ...]
-    q_b: tuple[tuple[float, float, float, float], ...]
+    q_b: tuple[tuple[float, ...], ...]
     sphere: SoftSphere
+
+    @property
+    def n_tubes(self) -> int:
+        """N, the robot file's number of tubes (the trajectory has 2N columns)."""
+        return len(self.q_b[0]) // 2
 
     def q_b_signal(self, j: int):
         """``t -> q_b[j](t)``, linear between the waypoints and held outside them."""
@@ -82,22 +87,44 @@ def _choice(table: dict, key: str, options, default):
     return value
 
 
-def load_scenario(path) -> Scenario:
-    """Read a scenario file (unit-suffixed keys, see ``models/scenario-palpate.toml``)."""
-    path = Path(path)
+def trajectory_keys(n_tubes: int) -> tuple[tuple[str, float], ...]:
+    """The trajectory's columns for N tubes and their scale to SI: ``d1_mm..dN_mm`` (1e-3),
+    ``a1_deg..aN_deg`` (pi / 180)."""
+    return (tuple((f"d{j}_mm", 1e-3) for j in range(1, n_tubes + 1))
+            + tuple((f"a{j}_deg", math.pi / 180) for j in range(1, n_tubes + 1)))
+
+
+def load_scenario(path, robot=None) -> Scenario:
+    """Read a scenario file (unit-suffixed keys, see ``models/scenario-palpate.toml``). The
+    trajectory has one column per base kinematic of the robot file's N tubes (:func:`trajectory_keys`);
+    ``robot``: a robot file replacing the scenario's ``robot`` (a path, or a shipped ``models/NAME``)."""
+    path = model_path(path)
     data = read_toml(path, "scenario file")
     extra = sorted(set(data) - _TOP_KEYS)
     if extra:
         raise InvalidInputError(f"scenario.{extra[0]}", "(unknown key)", f"one of {sorted(_TOP_KEYS)}")
+    robot_file = model_path(robot) if robot is not None else path.parent / data.get("robot", "table1.toml")
+    n_tubes = load_robot(robot_file).n_tubes
+    keys = trajectory_keys(n_tubes)
     trajectory, sphere = data.get("trajectory", {}), data.get("sphere", {})
-    extra = sorted(set(trajectory) - {"time_s"} - {k for k, _ in _TRAJECTORY}) + sorted(set(sphere) - _SPHERE_KEYS)
+    extra = sorted(set(trajectory) - {"time_s"} - {k for k, _ in keys})
+    if extra:
+        raise InvalidInputError(f"scenario.trajectory.{extra[0]}", "(unknown key)",
+                                f"one of time_s, {', '.join(k for k, _ in keys)} (the robot file {robot_file.name} "
+                                f"has {n_tubes} tubes)")
+    extra = sorted(set(sphere) - _SPHERE_KEYS)
     if extra:
         raise InvalidInputError(f"scenario.{extra[0]}", "(unknown key)", "a key of the example scenario")
+    missing = [k for k, _ in keys if k not in trajectory]
+    if missing:
+        raise InvalidInputError(f"scenario.trajectory.{missing[0]}", "(missing)",
+                                f"present: one column per base kinematic of the {n_tubes} tubes of {robot_file.name} "
+                                f"({', '.join(k for k, _ in keys)})")
     times = _numbers(trajectory, "time_s", "scenario.trajectory")
-    columns = [_numbers(trajectory, key, "scenario.trajectory", scale) for key, scale in _TRAJECTORY]
+    columns = [_numbers(trajectory, key, "scenario.trajectory", scale) for key, scale in keys]
     if any(len(c) != len(times) for c in columns) or any(b <= a for a, b in zip(times, times[1:])):
         raise InvalidInputError("scenario.trajectory", "(waypoints)",
-                                "increasing time_s and one value per time in each of d1_mm, d2_mm, a1_deg, a2_deg")
+                                f"increasing time_s and one value per time in each of {', '.join(k for k, _ in keys)}")
     step = _numbers(data, "step_s", "scenario")[0]
     stop_time = _numbers(data, "stop_time_s", "scenario")[0]
     samples = data.get("shape_samples", 20)
@@ -109,7 +136,7 @@ def load_scenario(path) -> Scenario:
     if not step > 0 or not stop_time > 0:
         raise InvalidInputError("scenario.step_s", step, "> 0, with stop_time_s > 0")
     return Scenario(
-        name=str(data.get("name", path.stem)), robot_file=path.parent / data.get("robot", "table1.toml"),
+        name=str(data.get("name", path.stem)), robot_file=robot_file,
         step=step, stop_time=stop_time, algorithm=_choice(data, "algorithm", ALGORITHMS, "gauss-seidel"),
         method=_choice(data, "method", ("lm", "summed"), "lm"), shape_samples=samples,
         on_fault=_choice(data, "on_fault", FAULT_POLICIES, "stop"), retries=retries, times=times,
@@ -176,15 +203,16 @@ def scenario_master(scenario: Scenario, fmu_dir=None, faults=(), wiring: str = "
         m.add_component("estimator", Component(EstimatorUnit(robot_file, n)), parameters)
     else:
         m.add_fmu("estimator", Path(fmu_dir) / "CtrEstimator.fmu", parameters)
-    for j, (name, _, _) in enumerate(Q_B):
+    q_b, readings_q_b = q_b_rows(scenario.n_tubes), readings_q_b_rows(scenario.n_tubes)
+    for j, (name, _, _) in enumerate(q_b):
         m.set_input("robot", name, scenario.q_b_signal(j))
         if wiring == "signals":
             m.set_input("estimator", name, scenario.q_b_signal(j))
     m.connect("robot", "environment", [name for name, _, _ in TIP_POSITION])
     m.connect("environment", "robot", [name for name, _, _ in TIP_FORCE])
-    m.connect("robot", "estimator", [name for name, _, _ in TAU_B + READINGS_Q_B])
+    m.connect("robot", "estimator", [name for name, _, _ in tau_b_rows(scenario.n_tubes) + readings_q_b])
     if wiring == "readings":
-        m.connect("robot", "estimator", [(paired, name) for (paired, _, _), (name, _, _) in zip(READINGS_Q_B, Q_B)])
+        m.connect("robot", "estimator", [(paired, name) for (paired, _, _), (name, _, _) in zip(readings_q_b, q_b)])
     for k, (unit, name, injection) in enumerate(faults):
         try:
             m.inject(unit, name, injection)
@@ -268,7 +296,7 @@ def cmd_build_ssp(args) -> int:
 def cmd_cosim(args) -> int:
     """ctr-fmu cosim: run (or with --resume continue) the scenario streaming <name>.csv and
     <name>.events.jsonl, plot <name>.png; exit code 1 on a fault."""
-    scenario = load_scenario(args.scenario)
+    scenario = load_scenario(args.scenario, args.robot)
     if args.on_fault is not None:
         scenario = dataclasses.replace(scenario, on_fault=args.on_fault)
     faults = load_faults(args.faults) if args.faults else ()
@@ -335,6 +363,9 @@ def add_parsers(subparsers) -> None:
 
     p = subparsers.add_parser("cosim", help="co-simulate a scenario: robot unit -> soft sphere -> estimator unit")
     p.add_argument("--scenario", default=str(MODELS / "scenario-palpate.toml"), help="scenario file (TOML)")
+    p.add_argument("--robot", default=None,
+                   help="robot description file (TOML) replacing the scenario's robot; the scenario's trajectory must "
+                        "name its N tubes (d1_mm..dN_mm, a1_deg..aN_deg)")
     p.add_argument("--out", default="out", help="directory for <name>.csv and <name>.png (default: out)")
     p.add_argument("--fmu", action="store_true", help="build and run the robot and estimator as FMUs")
     p.add_argument("--faults", help="faults file (TOML, [[fault]] tables) to inject into the units' inputs")

@@ -4,7 +4,7 @@ A *unit* is the step logic of one variable table (:mod:`ctr_fmu.cosim.variables`
 library: it holds its values by value reference and answers ``set``, ``initialize`` and ``step``
 with an FMI status and log lines, never with an exception.
 
-* :class:`EstimatorUnit`: ``q_b`` and the four readings in, tip force, tip and shape out
+* :class:`EstimatorUnit`: ``q_b`` and the 2N base-load readings in, tip force, tip and shape out
   (:class:`ctr_fmu.EstimatorTracker`, warm-started from its last good estimate). Its optional
   ``readings_*`` inputs take the ``q_b`` the readings belong to (a robot unit's ``readings_*``
   outputs): once a master sets them, every step checks them against the ``q_b`` inputs, and a
@@ -16,6 +16,12 @@ with an FMI status and log lines, never with an exception.
 * :class:`ContactRobotUnit`: ``q_b`` in, the robot pressing on a soft sphere: the base-load
   readings (with sensor noise), tip and true contact force out
   (:func:`ctr_fmu.statics.contact.forward_in_contact`, warm-started from its last equilibrium).
+
+The model units follow the number of tubes N of the robot file they are made for (read once, at
+construction: the variables are structural): ``D1_m..DN_m, a1_rad..aN_rad`` in,
+``tau_D1_N..tau_DN_N, tau_a1_Nm..tau_aN_Nm`` (and ``readings_*``) in or out, the q_b inputs
+starting at the robot's nominal insertion, unrotated (two tubes: the seed's Table II values);
+a ``robot_file`` parameter naming a robot of another N is refused at initialisation.
 
 Initialisation mode: the outputs are defined there, as FMI 2 allows a master to read them: the
 first read after an input or parameter changed solves for the current inputs (from the unloaded
@@ -310,7 +316,7 @@ class _ModelUnit(Unit):
 
 
 class EstimatorUnit(_ModelUnit):
-    """The estimator unit: tip force and shape from ``q_b`` and the four base-load readings."""
+    """The estimator unit: tip force and shape from ``q_b`` and the 2N base-load readings."""
 
     def __init__(self, robot_file="table1.toml", shape_samples: int = 50, resources=None, method: str = "lm",
                  frame: str = "local"):

@@ -44,7 +44,8 @@ from ..statics.forward import forward
 from .components import OK, ContactRobotUnit, EnvironmentUnit, EstimatorUnit, RobotUnit
 
 __all__ = ["FMI_VERSIONS", "FMU_LAYERS", "MODELS", "RUNTIME_REQUIREMENTS", "SCRIPTS", "SLAVE_CLASSES", "SOURCE_STAMP",
-           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "layer_sources", "package_name", "warm_up"]
+           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "layer_sources", "package_name", "warm_up",
+           "warm_up_path"]
 
 MODELS = {"estimator": "CtrEstimator", "robot": "CtrRobot", "contact": "CtrContactRobot",
           "environment": "CtrEnvironment"}  # unit -> modelIdentifier
@@ -259,8 +260,7 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
             raise RuntimeError(f"warm-up of the environment unit failed: {u.drain()}")
         return
     robot = load_robot(robot_file)
-    path = [(np.array([0.04, 0.075, 0.1, -0.1]), np.zeros(3)),  # (q_b, tip force): a quasi-static history,
-            (np.array([0.04, 0.076, 0.15, -0.05]), np.array([0.01, -0.01, 0.005]))]  # as "summed" needs
+    path = warm_up_path(robot)
     _compile(unit, robot, path)
     if unit == "contact":
         _warm_up_contact(robot, robot_file, path[0][0])
@@ -273,6 +273,21 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
                                   if unit == "estimator" else force]) for q_b, force in path]
         if not _drive(u, inputs):
             raise RuntimeError(f"warm-up of the {unit} unit ({variant}) failed: {u.drain()}")
+
+
+def warm_up_path(robot) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The warm-up's two ``(q_b, tip force)`` pairs for a robot of N tubes, a quasi-static history
+    (as "summed" needs): the robot's nominal insertion with the innermost tube 5 mm, then 4 mm,
+    back; the bases rotated by 0.1, -0.1, 0.1, ... rad, then by 0.15, -0.05, 0.15, ... rad;
+    unloaded, then a small tip force. For Table I: ``(0.04, 0.075, 0.1, -0.1)`` and
+    ``(0.04, 0.076, 0.15, -0.05)``, the two-tube warm-up's."""
+    n = robot.n_tubes
+    d = np.array(robot.nominal_d, dtype=float)
+    back = np.zeros(n)
+    back[-1] = 1.0
+    odd = np.arange(n) % 2 == 1
+    return [(np.concatenate([d - 0.005 * back, np.where(odd, -0.1, 0.1)]), np.zeros(3)),
+            (np.concatenate([d - 0.004 * back, np.where(odd, -0.05, 0.15)]), np.array([0.01, -0.01, 0.005]))]
 
 
 def _compile(unit: str, robot, path) -> None:

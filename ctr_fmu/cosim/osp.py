@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .variables import Q_B
+from .variables import q_b_rows
 
 __all__ = ["EXIT_CHECK", "run_libcosim"]
 
@@ -82,8 +82,8 @@ def run_libcosim(ssp_path, scenario, verbose: bool = False) -> dict[str, np.ndar
                                                    if v.causality == CosimVariableCausality.OUTPUT.value])
         robot = execution.slave_index_from_instance_name("robot")
         q_vrs = {v.name.decode(): v.reference for v in execution.slave_variables(robot)}
-        q_vrs = [q_vrs[name] for name, _, _ in Q_B]
-        signals = [scenario.q_b_signal(j) for j in range(len(Q_B))]
+        q_vrs = [q_vrs[name] for name, _, _ in q_b_rows(scenario.n_tubes)]
+        signals = [scenario.q_b_signal(j) for j in range(2 * scenario.n_tubes)]
         for vr, signal in zip(q_vrs, signals):
             execution.real_initial_value(robot, vr, signal(0.0))
         rows: dict[str, list] = {"time": []}

@@ -14,7 +14,7 @@ robot file, shape samples and sphere. The system description gives
 * the default experiment: start, stop and, as an OSP annotation read by libcosim, the fixed
   communication step.
 
-The robot's four ``q_b`` inputs are left open: they are the trajectory, which the master drives
+The robot's 2N ``q_b`` inputs (N: the robot file's tubes) are left open: they are the trajectory, which the master drives
 (``ctr_fmu.cosim.osp`` overrides them at every step under libcosim).
 
 :func:`system_description` writes the system description of any such system (the intervention's
@@ -30,7 +30,7 @@ from pathlib import Path
 from xml.etree.ElementTree import Element, SubElement, indent, register_namespace, tostring
 
 from .fmu import MODELS, build_fmu
-from .variables import Q_B, READINGS_Q_B, TAU_B, TIP_FORCE, TIP_POSITION
+from .variables import TIP_FORCE, TIP_POSITION, q_b_rows, readings_q_b_rows, tau_b_rows
 
 __all__ = ["SCHEMAS", "UNITS", "build_ssp", "palpation_connections", "palpation_parameters", "parameter_set",
            "schema_errors", "system_description", "system_structure"]
@@ -47,12 +47,14 @@ def _names(rows) -> list[str]:
     return [name for name, _, _ in rows]
 
 
-def palpation_connections() -> list[tuple[str, str, str, str]]:
-    """``(start element, output, end element, input)`` of the palpation system."""
+def palpation_connections(n_tubes: int = 2) -> list[tuple[str, str, str, str]]:
+    """``(start element, output, end element, input)`` of the palpation system of a robot of
+    ``n_tubes`` tubes (its 2N base loads and base kinematics)."""
+    readings_q_b = _names(readings_q_b_rows(n_tubes))
     links = [("robot", n, "environment", n) for n in _names(TIP_POSITION)]
     links += [("environment", n, "robot", n) for n in _names(TIP_FORCE)]
-    links += [("robot", n, "estimator", n) for n in _names(TAU_B) + _names(READINGS_Q_B)]
-    links += [("robot", paired, "estimator", name) for paired, name in zip(_names(READINGS_Q_B), _names(Q_B))]
+    links += [("robot", n, "estimator", n) for n in _names(tau_b_rows(n_tubes)) + readings_q_b]
+    links += [("robot", paired, "estimator", name) for paired, name in zip(readings_q_b, _names(q_b_rows(n_tubes)))]
     return links
 
 
@@ -133,9 +135,9 @@ def system_description(name: str, sources: dict[str, str], connections, paramete
 
 def system_structure(scenario, sources: dict[str, str]) -> bytes:
     """``SystemStructure.ssd`` of the palpation system; ``sources``: element -> FMU path in the archive."""
-    return system_description(scenario.name, {element: sources[element] for element in UNITS}, palpation_connections(),
-                              palpation_parameters(scenario), scenario.stop_time, scenario.step,
-                              open_inputs={"robot": _names(Q_B)})
+    return system_description(scenario.name, {element: sources[element] for element in UNITS},
+                              palpation_connections(scenario.n_tubes), palpation_parameters(scenario), scenario.stop_time,
+                              scenario.step, open_inputs={"robot": _names(q_b_rows(scenario.n_tubes))})
 
 
 SCHEMAS = {".ssd": "SystemStructureDescription.xsd", ".ssv": "SystemStructureParameterValues.xsd"}
