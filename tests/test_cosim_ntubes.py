@@ -6,6 +6,8 @@ FMUs built by ``ctr-fmu build-fmu`` (FMI 2.0 and 3.0) are valid for fmpy, the ro
 ``ctr-fmu cosim`` runs the three-tube palpation scenario. The two-tube tables are unchanged."""
 
 import dataclasses
+import subprocess
+import sys
 import zipfile
 
 import numpy as np
@@ -13,6 +15,7 @@ import pytest
 from conftest import MODELS, ctr_fmu_main
 from fmpy import extract, read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
+from test_cosim_toolchains import _LIBCOSIM, needs_libcosim
 from test_fmi3 import _Run
 
 import ctr_fmu
@@ -81,7 +84,12 @@ def test_the_unit_takes_n_from_its_robot_file():
     assert estimator.table.names("input") == tuple(_names(q_b_rows(3)) + _names(tau_b_rows(3)) + _names(readings_q_b_rows(3)))
     assert tuple(robot.table[vr].start for vr in robot.table.vrs("input"))[:6] == NOMINAL
     assert tuple(estimator.table[estimator.table.vr(f"readings_{n}")].start for n in _names(q_b_rows(3))) == NOMINAL
-    assert [estimator.table.vr(n) for n in ("tau_D1_std_N", "tau_a3_std_Nm")]  # 2N reading std parameters
+    assert estimator.table.names("parameter")[-6:] == ("tau_D1_std_N", "tau_D2_std_N", "tau_D3_std_N", "tau_a1_std_Nm",
+                                                        "tau_a2_std_Nm", "tau_a3_std_Nm")
+    described = {v.name: v.description for v in robot.table}
+    assert described["D1_m"] == "distance from the base of tube 1 (outermost) to the orifice"
+    assert described["tau_a3_Nm"] == "torque about +x on the base of tube 3 (innermost)"
+    assert described["a2_rad"] == "rotation of the base of tube 2 about +x"
 
 
 def test_the_two_tube_tables_keep_their_names_and_starts():
@@ -339,3 +347,28 @@ def test_the_ssp_wiring_follows_n(tmp_path):
     with zipfile.ZipFile(path, "w") as z:
         z.writestr("SystemStructure.ssd", ssd)
     assert schema_errors(path) == []
+
+
+@needs_libcosim
+def test_libcosim_runs_the_three_tube_ssp_file_as_the_master_under_jacobi(tmp_path):
+    """``ctr-fmu build-ssp`` on the three-tube scenario: a schema-valid archive whose system libcosim
+    (Jacobi) runs to the outputs of ctr_fmu.cosim.Master on its FMUs (Jacobi, the readings wiring),
+    within 1e-12, in contact and off the plane."""
+    assert ctr_fmu_main(["build-ssp", "--scenario", str(SCENARIO), "-o", str(tmp_path)]) == 0
+    ssp = tmp_path / "palpate-three-tube.ssp"
+    assert schema_errors(ssp) == []
+    done = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(ssp), str(SCENARIO), str(tmp_path / "osp.npz")],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-3000:]
+    osp = np.load(tmp_path / "osp.npz")
+    with zipfile.ZipFile(ssp) as z:
+        for name in ("CtrRobot.fmu", "CtrEstimator.fmu"):
+            (tmp_path / name).write_bytes(z.read(f"resources/{name}"))
+    scenario = dataclasses.replace(load_scenario(SCENARIO), algorithm="jacobi")
+    ours = scenario_master(scenario, tmp_path, wiring="readings").run(0.0, scenario.stop_time)
+    assert ours.completed and not ours.faults
+    compared = [n for n in osp.files if n != "time"]
+    assert {"robot.tau_a3_Nm", "robot.readings_D3_m", "estimator.tip_force_z_N"} <= set(compared)
+    for name in compared:
+        np.testing.assert_allclose(osp[name], ours[name][1:], rtol=0, atol=1e-12, err_msg=name)
+    assert np.abs(osp["estimator.tip_force_z_N"]).max() > 0.01

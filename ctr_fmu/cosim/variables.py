@@ -31,17 +31,19 @@ BASE_UNITS |= {f"N/m{i}": {"kg": "1", "m": str(1 - i), "s": "-2"} for i in range
 CAUSALITIES = ("parameter", "input", "output")
 
 
-def _tube(j: int, n_tubes: int) -> str:
-    """How a description names tube j (1-based): "outer"/"inner" for two tubes, else by number."""
+def _base(j: int, n_tubes: int) -> str:
+    """How a description names the base of tube j (1-based, outermost first): "the outer tube's
+    base" / "the inner tube's base" for two tubes, else "the base of tube j", the first marked
+    (outermost) and the last (innermost)."""
     if n_tubes == 2:
-        return "the outer tube" if j == 1 else "the inner tube"
-    return f"tube {j} (1 = outermost)"
+        return "the outer tube's base" if j == 1 else "the inner tube's base"
+    return f"the base of tube {j}" + (" (outermost)" if j == 1 else " (innermost)" if j == n_tubes else "")
 
 
 def q_b_rows(n_tubes: int = 2) -> tuple:
     """(name, unit, description) of the 2N base kinematics ``D1_m..DN_m, a1_rad..aN_rad``."""
-    return (tuple((f"D{j}_m", "m", f"distance from {_tube(j, n_tubes)}'s base to the orifice") for j in range(1, n_tubes + 1))
-            + tuple((f"a{j}_rad", "rad", f"rotation of {_tube(j, n_tubes)}'s base about +x") for j in range(1, n_tubes + 1)))
+    return (tuple((f"D{j}_m", "m", f"distance from {_base(j, n_tubes)} to the orifice") for j in range(1, n_tubes + 1))
+            + tuple((f"a{j}_rad", "rad", f"rotation of {_base(j, n_tubes)} about +x") for j in range(1, n_tubes + 1)))
 
 
 def readings_q_b_rows(n_tubes: int = 2) -> tuple:
@@ -53,9 +55,9 @@ def readings_q_b_rows(n_tubes: int = 2) -> tuple:
 
 def tau_b_rows(n_tubes: int = 2) -> tuple:
     """(name, unit, description) of the 2N base loads ``tau_D1_N..tau_DN_N, tau_a1_Nm..tau_aN_Nm``."""
-    return (tuple((f"tau_D{j}_N", "N", f"axial force on {_tube(j, n_tubes)}'s base, positive toward the orifice")
+    return (tuple((f"tau_D{j}_N", "N", f"axial force on {_base(j, n_tubes)}, positive toward the orifice")
                   for j in range(1, n_tubes + 1))
-            + tuple((f"tau_a{j}_Nm", "N.m", f"torque about +x on {_tube(j, n_tubes)}'s base") for j in range(1, n_tubes + 1)))
+            + tuple((f"tau_a{j}_Nm", "N.m", f"torque about +x on {_base(j, n_tubes)}") for j in range(1, n_tubes + 1)))
 
 
 def reading_std_names(n_tubes: int = 2) -> tuple[str, ...]:
