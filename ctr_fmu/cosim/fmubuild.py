@@ -275,18 +275,19 @@ def warm_up(unit: str, robot_file: Path, shape_samples: int) -> None:
             raise RuntimeError(f"warm-up of the {unit} unit ({variant}) failed: {u.drain()}")
 
 
-def warm_up_path(robot) -> list:
-    """Two ``(q_b, tip force)`` poses of a quasi-static history (as "summed" needs) for a robot of
-    N tubes: the nominal insertion with the innermost tube 5 mm, then 4 mm, further out, base
-    rotations alternating +-0.1 rad, then turned by 0.05 rad; a small tip force on the second
-    (two tubes, Table I: D = (40, 75), (40, 76) mm, a = (0.1, -0.1), (0.15, -0.05) rad)."""
+def warm_up_path(robot) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The warm-up's two ``(q_b, tip force)`` pairs for a robot of N tubes, a quasi-static history
+    (as "summed" needs): the robot's nominal insertion with the innermost tube 5 mm, then 4 mm,
+    back; the bases rotated by 0.1, -0.1, 0.1, ... rad, then by 0.15, -0.05, 0.15, ... rad;
+    unloaded, then a small tip force. For Table I: ``(0.04, 0.075, 0.1, -0.1)`` and
+    ``(0.04, 0.076, 0.15, -0.05)``, the two-tube warm-up's."""
     n = robot.n_tubes
-    d0 = np.array(robot.nominal_d, dtype=float)
-    d0[-1] -= 0.005
-    d1 = d0.copy()
-    d1[-1] += 0.001
-    a0 = 0.1 * (-1.0) ** np.arange(n)
-    return [(np.concatenate([d0, a0]), np.zeros(3)), (np.concatenate([d1, a0 + 0.05]), np.array([0.01, -0.01, 0.005]))]
+    d = np.array(robot.nominal_d, dtype=float)
+    back = np.zeros(n)
+    back[-1] = 1.0
+    odd = np.arange(n) % 2 == 1
+    return [(np.concatenate([d - 0.005 * back, np.where(odd, -0.1, 0.1)]), np.zeros(3)),
+            (np.concatenate([d - 0.004 * back, np.where(odd, -0.05, 0.15)]), np.array([0.01, -0.01, 0.005]))]
 
 
 def _compile(unit: str, robot, path) -> None:
