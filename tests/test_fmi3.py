@@ -292,7 +292,7 @@ def test_the_fmi3_fmus_ship_the_same_compiled_copy_and_pythonfmu3(fmu3_dir, fmu_
 
 
 def test_fmi3_fmus_never_import_the_hosts_ctr_fmu(fmu3_dir, robot):
-    seen = _run_fmus(sys.executable, fmu3_dir, robot)
+    seen = _run_fmus(sys.executable, fmu3_dir, robot, hard_exit=True)
     assert seen["ctr_fmu_findable"]
     _check_runs(seen)
     assert "ctr_fmu" not in seen["modules"] and len(seen["modules"]) == 1
@@ -300,7 +300,7 @@ def test_fmi3_fmus_never_import_the_hosts_ctr_fmu(fmu3_dir, robot):
 
 
 def test_fmi3_fmus_run_in_a_fresh_venv_without_ctr_fmu(fmu3_dir, bare_python, robot):
-    seen = _run_fmus(bare_python, fmu3_dir, robot)
+    seen = _run_fmus(bare_python, fmu3_dir, robot, hard_exit=True)
     assert not seen["ctr_fmu_findable"]
     _check_runs(seen)
 
@@ -315,6 +315,9 @@ for path in sys.argv[1:]:
     res = simulate_fmu(path, stop_time=0.02, output_interval=0.01, start_values={"frame": "spatial", "tip_force_z_N": 0.05})
     tips.append([float(res[f"tip_{c}_m"][-1]) for c in "xyz"] + [bool(res["converged"].all())])
 print(json.dumps(tips))
+sys.stdout.flush()
+import os
+os._exit(0)  # pythonfmu3's teardown abort (docs/cosim.md "Limits"; tests/test_cosim_toolchains.py _HARD_EXIT)
 """
 
 
