@@ -189,7 +189,7 @@ def test_noisy_navigation_detects_contact_by_its_significance(scenario_file, tmp
 
     noisy = tmp_path / "noisy.toml"
     text = scenario_file.read_text().replace("reading_noise_n = 0.0 ", "reading_noise_n = 0.001 ")
-    text = text.replace("start_alpha_deg = [0.0, 90.0]", "start_alpha_deg = [0.0, 0.0]")
+    text = text.replace("start_alpha_deg = [0.0, 125.0]", "start_alpha_deg = [0.0, 0.0]")
     text = text.replace("samples_per_reading = 20", "samples_per_reading = 1").replace('method = "auto"', 'method = "lm"')
     noisy.write_text(text)
     cfg = load_scenario(noisy)
