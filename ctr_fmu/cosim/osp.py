@@ -25,7 +25,7 @@ import numpy as np
 
 from .variables import q_b_rows
 
-__all__ = ["EXIT_CHECK", "run_libcosim"]
+__all__ = ["EXIT_CHECK", "output_table", "record_outputs", "run_libcosim"]
 
 # python -c EXIT_CHECK <palpate.ssp> <steps>: a few steps, then the execution is left in a reference
 # cycle, so that the interpreter's last collection at exit destroys it (the order that aborted)
@@ -55,12 +55,38 @@ del cycle, execution, observer, manipulator
 """
 
 
+def output_table(execution) -> dict:
+    """``{element: (slave index, [(output name, value reference, type)])}`` of a libcosim execution."""
+    from libcosimpy.CosimEnums import CosimVariableCausality
+
+    outputs = {}
+    for info in execution.slave_infos():
+        index = execution.slave_index_from_instance_name(info.name.decode())
+        outputs[info.name.decode()] = (index, [(v.name.decode(), v.reference, v.type)
+                                               for v in execution.slave_variables(index)
+                                               if v.causality == CosimVariableCausality.OUTPUT.value])
+    return outputs
+
+
+def record_outputs(observer, outputs: dict, rows: dict) -> None:
+    """Append every Real and Boolean output of :func:`output_table`'s ``outputs`` that the last-value
+    ``observer`` holds to ``rows["<element>.<output>"]``."""
+    from libcosimpy.CosimEnums import CosimVariableType
+
+    for element, (index, variables) in outputs.items():
+        for type_, read in ((CosimVariableType.REAL, observer.last_real_values),
+                            (CosimVariableType.BOOLEAN, observer.last_boolean_values)):
+            chosen = [(name, vr) for name, vr, kind in variables if kind == type_.value]
+            if chosen:
+                for (name, _), value in zip(chosen, read(index, [vr for _, vr in chosen])):
+                    rows.setdefault(f"{element}.{name}", []).append(value)
+
+
 def run_libcosim(ssp_path, scenario, verbose: bool = False) -> dict[str, np.ndarray]:
     """Run the palpation system of ``ssp_path`` for ``scenario`` (a
     :class:`~ctr_fmu.cli.cosim.Scenario`): ``{"time": ..., "<element>.<output>": ...}``, one row per
     communication point after the initial one (rows 1..n of a :class:`~ctr_fmu.cosim.master.Master` log).
     ``verbose``: libcosim's debug log, with the units' log lines, on stderr (else its warnings only)."""
-    from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
@@ -74,12 +100,7 @@ def run_libcosim(ssp_path, scenario, verbose: bool = False) -> dict[str, np.ndar
     execution.add_observer(observer)
     execution.add_manipulator(manipulator)
     try:
-        outputs = {}  # element -> (slave index, [(name, vr, type)])
-        for info in execution.slave_infos():
-            index = execution.slave_index_from_instance_name(info.name.decode())
-            outputs[info.name.decode()] = (index, [(v.name.decode(), v.reference, v.type)
-                                                   for v in execution.slave_variables(index)
-                                                   if v.causality == CosimVariableCausality.OUTPUT.value])
+        outputs = output_table(execution)
         robot = execution.slave_index_from_instance_name("robot")
         q_vrs = {v.name.decode(): v.reference for v in execution.slave_variables(robot)}
         q_vrs = [q_vrs[name] for name, _, _ in q_b_rows(scenario.n_tubes)]
@@ -93,13 +114,7 @@ def run_libcosim(ssp_path, scenario, verbose: bool = False) -> dict[str, np.ndar
             if not execution.step():
                 raise RuntimeError(f"libcosim: the step from t = {t:.9g} s failed")
             rows["time"].append(t + scenario.step)
-            for element, (index, variables) in outputs.items():
-                for type_, read in ((CosimVariableType.REAL, observer.last_real_values),
-                                    (CosimVariableType.BOOLEAN, observer.last_boolean_values)):
-                    chosen = [(name, vr) for name, vr, kind in variables if kind == type_.value]
-                    if chosen:
-                        for (name, _), value in zip(chosen, read(index, [vr for _, vr in chosen])):
-                            rows.setdefault(f"{element}.{name}", []).append(value)
+            record_outputs(observer, outputs, rows)
         return {name: np.array(values) for name, values in rows.items()}
     finally:
         del observer, manipulator, execution

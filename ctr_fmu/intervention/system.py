@@ -42,6 +42,7 @@ from ..cosim.components import Component
 from ..cosim.fmu import MODELS as FMU_MODELS
 from ..cosim.fmu import build_fmu
 from ..cosim.master import Master
+from ..cosim.osp import output_table, record_outputs
 from ..cosim.ssp import parameter_set, system_description
 from ..cosim.variables import TIP_FORCE, TIP_POSITION, q_b_rows, reading_std_names, readings_q_b_rows, tau_b_rows
 from ..model.description import load_robot, robot_files
@@ -266,7 +267,7 @@ def run_libcosim(ssp_path, steps: int | None = None, verbose: bool = False) -> d
     (through a last-value observer)."""
     import gc
 
-    from libcosimpy.CosimEnums import CosimVariableCausality, CosimVariableType
+    from libcosimpy.CosimEnums import CosimVariableType
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
     from libcosimpy.CosimManipulator import CosimManipulator
@@ -299,12 +300,7 @@ def run_libcosim(ssp_path, steps: int | None = None, verbose: bool = False) -> d
         execution.add_observer(initial)
         execution.add_manipulator(manipulator)
         try:
-            outputs = {}
-            for info in execution.slave_infos():
-                index = execution.slave_index_from_instance_name(info.name.decode())
-                outputs[info.name.decode()] = (index, [(v.name.decode(), v.reference, v.type)
-                                                       for v in execution.slave_variables(index)
-                                                       if v.causality == CosimVariableCausality.OUTPUT.value])
+            outputs = output_table(execution)
             robot = execution.slave_index_from_instance_name("robot")
             estimator = execution.slave_index_from_instance_name("estimator")
             robot_vrs = {v.name.decode(): v.reference for v in execution.slave_variables(robot)}
@@ -335,13 +331,7 @@ def run_libcosim(ssp_path, steps: int | None = None, verbose: bool = False) -> d
                 rows["time"].append(t + h)
                 for name, value in zip(ctrl_out, command):
                     rows.setdefault(f"controller.{name}", []).append(value)
-                for element, (index, variables) in outputs.items():
-                    for type_, read in ((CosimVariableType.REAL, observer.last_real_values),
-                                        (CosimVariableType.BOOLEAN, observer.last_boolean_values)):
-                        chosen = [(name, vr) for name, vr, kind in variables if kind == type_.value]
-                        if chosen:
-                            for (name, _), value in zip(chosen, read(index, [vr for _, vr in chosen])):
-                                rows.setdefault(f"{element}.{name}", []).append(value)
+                record_outputs(observer, outputs, rows)
             return {name: np.array(values) for name, values in rows.items()}
         finally:
             del observer, initial, manipulator, execution
