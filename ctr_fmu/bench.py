@@ -16,12 +16,10 @@ import argparse
 import json
 import os
 
-import numpy as np
-
 from .model.description import load_robot
 from .model.shipped import shipped_models
 from .validation.bench import kernel_figures
-from .validation.realtime import order_figures
+from .validation.realtime import order_figures, print_rows
 
 __all__ = ["TARGETS_MS", "figures", "main"]
 
@@ -65,18 +63,7 @@ def main(argv=None) -> int:
         print(json.dumps(out, indent=2))
         return 0
     print(f"issue 14 figures, OMP_NUM_THREADS={out['omp_num_threads'] or 'unset'}, medians of {args.repeats} runs")
-    for r in out["orders"]:
-        print(f"order {r['basis_order']} (n = {r['shape_coordinates']}, steps {r['steps']}):")
-        for key, value in r.items():
-            if key.endswith(("_ms", "_us")):
-                unit = key.rsplit("_", 1)[1]
-                target = TARGETS_MS.get(key) if r["basis_order"] == 3 else None
-                mark = "" if target is None else f"   target {target:g} ms: {'met' if value <= target else 'MISSED'}"
-                print(f"  {key[:-3].replace('_', ' '):<36} {value:9.3f} {unit}{mark}")
-            elif isinstance(value, (float, np.floating)) and key.endswith("_residuals"):
-                print(f"  {key.replace('_', ' '):<36} {value:9.1f}")
-        print(f"  tracker: {r['tracker_steps']} steps, {r['tracker_failed_steps']} failed, worst force error "
-              f"{r['tracker_worst_force_error_N']:.2e} N")
+    print_rows(out["orders"], TARGETS_MS)
     return 0
 
 

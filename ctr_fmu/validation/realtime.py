@@ -34,7 +34,7 @@ from ..statics.forward import forward
 from ..statics.inverse import inverse_kinematics
 from .bench import median_time
 
-__all__ = ["START_FORCE_N", "START_Q_B", "TRAJECTORY_STEP", "main", "order_figures", "tracker_trajectory"]
+__all__ = ["START_FORCE_N", "START_Q_B", "TRAJECTORY_STEP", "main", "order_figures", "print_rows", "tracker_trajectory"]
 
 START_Q_B = np.array([0.040, 0.080, 0.0, 0.0])
 START_FORCE_N = np.array([0.2, 0.3, -0.2])
@@ -116,14 +116,26 @@ def main(argv=None) -> int:
         print(json.dumps({"omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "orders": rows}, indent=2))
         return 0
     print(f"real-time figures, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}, median of {args.repeats} runs")
+    print_rows(rows)
+    return 0
+
+
+def print_rows(rows, targets_ms=None) -> None:
+    """The figures of :func:`order_figures` rows as a table: every ``_ms``/``_us`` time, every
+    ``_residuals`` ratio, the tracker's summary; at order 3 each time with a target in ``targets_ms``
+    marked met or missed (``python -m ctr_fmu.bench``)."""
     for r in rows:
         print(f"order {r['basis_order']} (n = {r['shape_coordinates']}, steps {r['steps']}):")
         for key, value in r.items():
-            if key.endswith("_ms"):
-                print(f"  {key[:-3].replace('_', ' '):<34} {value:9.3f} ms")
+            if key.endswith(("_ms", "_us")):
+                unit = key.rsplit("_", 1)[1]
+                target = (targets_ms or {}).get(key) if r["basis_order"] == 3 else None
+                mark = "" if target is None else f"   target {target:g} ms: {'met' if value <= target else 'MISSED'}"
+                print(f"  {key[:-3].replace('_', ' '):<36} {value:9.3f} {unit}{mark}")
+            elif key.endswith("_residuals"):
+                print(f"  {key.replace('_', ' '):<36} {value:9.1f}")
         print(f"  tracker: {r['tracker_steps']} steps, {r['tracker_failed_steps']} failed, worst force error "
               f"{r['tracker_worst_force_error_N']:.2e} N")
-    return 0
 
 
 if __name__ == "__main__":
