@@ -101,10 +101,14 @@ def test_summed_readings_are_matched_to_tolerance_at_fixed_base_kinematics(robot
         assert est.converged and np.abs(est.tip_force - F).max() < 1e-7
 
 
-def test_one_warm_path_whose_cost_does_not_grow_with_the_step():
-    """A tracker step and estimate(guess=previous) share one warm path (an exact Jacobian at the new
-    base kinematics, then the tracking iteration): along the real-time benchmark's trajectory every
-    step takes at most 4 iterations, and so does a 1 mm step of D1 (docs/benchmarks.md)."""
+def test_one_warm_path_whose_cost_does_not_grow_with_the_step(monkeypatch):
+    """A tracker step and estimate(guess=previous) share one warm path (docs/estimation.md, "The
+    warm path"): the tracking iteration from the carried Jacobian, the exact one only where that
+    contracts too slowly. Along the real-time benchmark's trajectory no step takes more than one
+    exact Jacobian and the two attempts' iterations, most take none, and a 1 mm step of D1 is
+    served the same way; every estimate is the true force."""
+    from ctr_fmu._kernels.residual import StaticModel
+    from ctr_fmu.estimation.lm import CARRIED_ITERATIONS, TRACK_ITERATIONS
     from ctr_fmu.model.shipped import shipped_models
     from ctr_fmu.validation.realtime import D1_STEP, START_FORCE_N, tracker_trajectory
 
@@ -112,19 +116,62 @@ def test_one_warm_path_whose_cost_does_not_grow_with_the_step():
     path = tracker_trajectory(robot, 12)
     q0, F0, eq0 = path[0]
     first = ctr_fmu.estimate(robot, q0, eq0.tau_b, frame="spatial")
+    calls = []
+    exact = StaticModel.jacobian
+    monkeypatch.setattr(StaticModel, "jacobian", lambda self, *a, **k: calls.append(1) or exact(self, *a, **k))
     tracker = ctr_fmu.EstimatorTracker(robot, method="lm", frame="spatial", initial=first)
+    refreshed, most = 0, CARRIED_ITERATIONS + TRACK_ITERATIONS
     for q_b, F, eq in path[1:]:
+        calls.clear()
         est = tracker.step(q_b, eq.tau_b)
-        assert est.converged and est.iterations <= 4 and np.abs(est.tip_force - F).max() < 1e-8
+        assert est.converged and len(calls) <= 1 and est.iterations <= most and np.abs(est.tip_force - F).max() < 1e-8
+        refreshed += len(calls)
+    assert refreshed < (len(path) - 1) // 2  # most steps run on the carried Jacobian alone
     moved = q0 + D1_STEP
     eq_moved = ctr_fmu.forward(robot, moved, START_FORCE_N, frame="spatial", guess=eq0)
+    calls.clear()
     est = ctr_fmu.estimate(robot, moved, eq_moved.tau_b, frame="spatial", guess=first)
-    assert est.converged and est.iterations <= 4 and np.abs(est.tip_force - F0).max() < 1e-8
+    assert est.converged and len(calls) <= 1 and est.iterations <= most and np.abs(est.tip_force - F0).max() < 1e-8
+
+
+def test_noisy_readings_are_tracked_to_the_least_squares_optimum():
+    """With noisy readings (1 mN, 1e-5 N m) the misfit stays finite, so the warm path must end on
+    the exact sensitivity: every tracker step along the real-time trajectory converges without the
+    safeguarded solver (bounded iterations, at most two exact Jacobians) to the optimum that
+    ``solve_lm`` polishes from it, within 1e-3 of the estimate's smallest std."""
+    from ctr_fmu._kernels.residual import StaticModel
+    from ctr_fmu.estimation.lm import CARRIED_ITERATIONS, TRACK_ITERATIONS, solve_lm
+    from ctr_fmu.estimation.readings import reading_std
+    from ctr_fmu.model.shipped import shipped_models
+    from ctr_fmu.statics.solve import TOL, static_model
+    from ctr_fmu.validation.realtime import tracker_trajectory
+
+    robot = ctr_fmu.load_robot(shipped_models() / "table1.toml").with_discretisation(basis_order=3)
+    sigma = reading_std(1e-3, 0.01, 2)
+    rng = np.random.default_rng(4)
+    path = [(q_b, eq.tau_b + rng.normal(size=4) * sigma) for q_b, _, eq in tracker_trajectory(robot, 12)]
+    model = static_model(robot, "spatial", "energy", None)
+    tracker = ctr_fmu.EstimatorTracker(robot, method="lm", frame="spatial", reading_std=sigma,
+                                       initial=ctr_fmu.estimate(robot, *path[0], frame="spatial", reading_std=sigma))
+    calls = []
+    exact = StaticModel.jacobian
+    for q_b, tau_b in path[1:]:
+        calls.clear()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(StaticModel, "jacobian", lambda self, *a, **k: calls.append(1) or exact(self, *a, **k))
+            est = tracker.step(q_b, tau_b)
+        assert est.converged and est.residual_norm > 0.01 and len(calls) <= 2
+        assert est.iterations <= CARRIED_ITERATIONS + 2 * TRACK_ITERATIONS
+        ref = solve_lm(model, q_b, est.equilibrium.q_s, est.tip_force, None, tau_b, sigma, TOL, 100, 30.0)
+        assert ref.converged and np.linalg.norm(ref.tip_force - est.tip_force) < 1e-3 * est.std.min()
 
 
 def test_tracking_kernels_are_the_numpy_linearisation():
     """The compiled step and Broyden update of the warm path compute what the numpy expressions of
-    ``linearise``/``lstsq`` and the rank-one update do (random, well-conditioned systems)."""
+    ``linearise``/``lstsq`` and the rank-one update do (random, well-conditioned systems), the step
+    on ``getrf`` factors of the shape rows."""
+    from scipy.linalg.lapack import dgetrf
+
     from ctr_fmu._kernels.gauss_newton import broyden_update, constrained_step
     from ctr_fmu.estimation.readings import linearise
 
@@ -135,19 +182,51 @@ def test_tracking_kernels_are_the_numpy_linearisation():
     B, R, m = rng.normal(size=(n + 4, 3)), rng.normal(size=n + 4), rng.normal(size=4)
     w = np.array([-100.0, -100.0, 1e4, 1e4])
     dq, dF = np.empty(n), np.empty(3)
-    constrained_step(A, B, R, w, m, 4 * np.finfo(float).eps, dq, dF)
+    lu, piv, info = dgetrf(A[4:])
+    assert info == 0
+    S, Z = np.zeros((2, n)), np.zeros((2, n))
+    constrained_step(A, B, R, w, m, 4 * np.finfo(float).eps, lu, piv, S, Z, 0, dq, dF)
     u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[4:], X), A, B, R, np.diag(w))
     ref_dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
-    assert np.allclose(dF, ref_dF, rtol=1e-12, atol=0) and np.allclose(dq, u + V @ ref_dF, rtol=1e-12, atol=1e-14)
+    assert np.allclose(dF, ref_dF, rtol=1e-10, atol=0) and np.allclose(dq, u + V @ ref_dF, rtol=1e-10, atol=1e-14)
     R_n, B_n = rng.normal(size=n + 4), rng.normal(size=(n + 4, 3))
     dR = R_n - R - 0.5 * (B + B_n) @ dF
     ref_A = A + np.outer(dR - A @ dq, dq) / float(dq @ dq)
-    broyden_update(A, dq, dF, R, R_n, B, B_n)
-    assert np.allclose(A, ref_A, rtol=1e-13, atol=1e-13)
-    singular = A.copy()
-    singular[4:] = 0.0
-    with pytest.raises(np.linalg.LinAlgError):
-        constrained_step(singular, B, R, w, m, 1e-15, dq, dF)
+    y = np.empty(n + 4)
+    broyden_update(A, dq, dF, R, R_n, B, B_n, y)
+    assert np.allclose(A, ref_A, rtol=1e-13, atol=1e-13) and np.allclose(y, dR, rtol=1e-13, atol=1e-13)
+
+
+def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
+    """``apply_inverse`` after k ``push_inverse_update`` calls solves with the matrix that k explicit
+    good-Broyden updates give (Sherman-Morrison, random well-conditioned matrices); a singular
+    update is refused and leaves the record as it was."""
+    from scipy.linalg.lapack import dgetrf
+
+    from ctr_fmu._kernels.gauss_newton import apply_inverse, lu_substitute, push_inverse_update
+
+    rng = np.random.default_rng(11)
+    n, k = 9, 5
+    A0 = rng.normal(size=(n, n)) + 4.0 * np.eye(n)
+    lu, piv, _ = dgetrf(A0)
+    b = rng.normal(size=n)
+    x = b.copy()
+    lu_substitute(lu, piv, x)
+    assert np.allclose(A0 @ x, b, rtol=0, atol=1e-12)
+    S, Z, work = np.zeros((k + 1, n)), np.zeros((k + 1, n)), np.empty(n)
+    A = A0.copy()
+    for i in range(k):
+        s, y = rng.normal(size=n), A @ rng.normal(size=n) + rng.normal(size=n)
+        assert push_inverse_update(lu, piv, S, Z, i, s, y, work)
+        A = A + np.outer(y - A @ s, s) / float(s @ s)
+        x = b.copy()
+        apply_inverse(lu, piv, S, Z, i + 1, x)
+        assert np.allclose(A @ x, b, rtol=0, atol=1e-10)
+    s = rng.normal(size=n)  # y = 0: the update A + (0 - A s) s^T / |s|^2 maps s to zero
+    singular_target = np.zeros(n)
+    before = S.copy(), Z.copy()
+    assert not push_inverse_update(lu, piv, S, Z, k, s, singular_target, work)
+    assert np.array_equal(S, before[0]) and np.array_equal(Z, before[1])
 
 
 def test_a_warm_estimate_reports_the_state_it_returns(robot):

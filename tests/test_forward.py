@@ -160,3 +160,28 @@ def test_backbone_runs_from_tube_base_to_tip(robot):
     assert np.allclose(pts[0], [-TABLE2_Q_B[1], 0, 0]) and np.allclose(pts[-1], eq.tip_position, atol=1e-12)
     seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)  # inextensible: chords <= arc length
     assert np.all(seg <= robot.inner.length / 79 + 1e-12) and seg.sum() > 0.999 * robot.inner.length
+
+
+@pytest.mark.parametrize("step", [np.array([1e-3, 0.0, 0.0, 0.0]), np.array([0.0, -2e-3, 0.3, -0.2])])
+def test_compiled_warm_start_takes_the_interpreted_solvers_steps(robot, step):
+    """The warm start's compiled Broyden iterations (``_kernels.warm.broyden_shape``) are those of
+    ``statics.newton.solve`` with an approximate Jacobian: from the same guess and Jacobian both
+    take the same number of steps to the same state (round-off apart), and the compiled loop hands
+    back the updated Jacobian; where its first full step is refused it stops without moving."""
+    from ctr_fmu.statics import newton
+    from ctr_fmu.statics.solve import _broyden_shape, static_model, stiffness_scale
+
+    q_b, F = np.array([0.04, 0.08, 0.2, -0.3]), np.array([0.2, -0.3, 0.1])
+    eq = ctr_fmu.forward(robot, q_b, F, frame="spatial")
+    model = static_model(robot, "spatial", "energy", None)
+    moved, scale = q_b + step, stiffness_scale(robot)
+    fast = _broyden_shape(model, moved, F, eq.q_s, eq.shape_jacobian, 1.0, scale, 1e-10, 50)
+    ref = newton.solve(lambda x: model.residual(np.concatenate([moved, x]), F)[4:], None, eq.q_s, scale=scale,
+                       tol=1e-10, jacobian=eq.shape_jacobian)
+    assert fast.converged and ref.converged and ref.jacobian_evaluations == 0
+    assert fast.iterations == ref.iterations
+    assert np.allclose(fast.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())
+    assert np.allclose(fast.jacobian, ref.jacobian, rtol=0, atol=1e-6 * np.abs(ref.jacobian).max())  # Broyden: round-off grows
+    bad = -eq.shape_jacobian  # every full step goes uphill: refused at once
+    stuck = _broyden_shape(model, moved, F, eq.q_s, bad, 1.0, scale, 1e-10, 50)
+    assert not stuck.converged and stuck.iterations == 0 and np.array_equal(stuck.x, eq.q_s)

@@ -155,6 +155,13 @@ class StaticModel:
     def nq(self) -> int:
         return self.arrays.nq
 
+    @property
+    def buffers(self) -> tuple:
+        """``(R, frames, traj, ws)``: the preallocated buffers every evaluation writes (the residual,
+        the node frames, the per-step record, the scratch rows), for the compiled loops of
+        :mod:`ctr_fmu._kernels.warm`; their contents are those of the last evaluation."""
+        return self._R, self._frames, self._traj, self._ws
+
     def evaluate(self, q: np.ndarray, force: np.ndarray, load_scale: float = 1.0) -> Evaluation:
         """Residual and kinematics at ``q`` for tip force ``load_scale * force`` (N, in
         ``self.frame``) and gravity ``load_scale * self.gravity``."""

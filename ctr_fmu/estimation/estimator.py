@@ -3,6 +3,8 @@ base-load readings -> the tip force and the shape, by the method the caller name
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 
 from .._kernels.layout import check_gvs_robot
@@ -12,13 +14,13 @@ from ..model.robot import Robot, validate_q_b
 from ..statics.equilibrium import Equilibrium
 from ..statics.forward import forward
 from ..statics.solve import TOL, gravity_key, make_equilibrium, static_model, stiffness_scale
-from .lm import solve_lm, track_lm
+from .lm import CARRIED_ITERATIONS, CARRIED_RATIO, COARSE_STEP, EXACT_MISFIT, TRACK_ITERATIONS, solve_lm, track_lm
 from .multistart import multistart
 from .readings import checked_reading_std
-from .result import CONSISTENCY_LIMIT, Estimate
+from .result import CONSISTENCY_LIMIT, Estimate, FitResult
 from .summed import solve_summed
 
-__all__ = ["estimate", "initial_state", "square_summed"]
+__all__ = ["estimate", "initial_state", "square_summed", "warm_lm"]
 
 
 def square_summed(robot: Robot) -> bool:
@@ -54,13 +56,7 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
     elif guess is None:
         fit, alternatives = multistart(model, q_b, q_s, tau_b, sigma, tol, max_iter, max_time)
     else:
-        # one warm path for a tracker step and estimate(guess=previous): the exact (analytic) Jacobian
-        # at the new base kinematics, then the fast tracking iteration; the safeguarded solver only
-        # if that does not settle
-        A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
-        fit = track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_time=max_time)
-        if fit is None:
-            fit = solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+        fit = warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
     q_s, F, A, converged, norm, it, msg = (fit.q_s, fit.tip_force, fit.jacobian, fit.converged, fit.misfit,
                                            fit.iterations, fit.message)
     if converged and norm > CONSISTENCY_LIMIT:
@@ -80,6 +76,43 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
     return Estimate(tip_force=F.copy(), frame=frame, method=method, equilibrium=eq, converged=converged,
                     residual_norm=float(norm), iterations=int(it), reading_std=sigma, message=msg, jacobian=A,
                     alternatives=tuple(np.array(a) for a in alternatives))
+
+
+def warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -> FitResult:
+    """The warm path of ``lm``, shared by a tracker step and ``estimate(guess=previous)``
+    (docs/estimation.md, "The warm path"): the tracking iteration from the guess's own Jacobian
+    ``A`` (Broyden-updated along the stream; skipped if ``None``), which gives up early where it
+    contracts too slowly; then from the exact (analytic) Jacobian at the new base kinematics; the
+    safeguarded solver only if neither settles. Where the readings are not fitted exactly (noise),
+    the sensitivity must be exact at the optimum: a settled approach is polished by the iteration
+    from the exact Jacobian at its state. ``iterations`` counts every attempt's."""
+    spent = 0
+
+    def finish(fit):
+        """``fit`` if final, its polished successor, or ``None`` (the polish failed)."""
+        nonlocal spent
+        if not fit.settled and fit.misfit <= EXACT_MISFIT:
+            return fit
+        spent += fit.iterations
+        exact = model.jacobian(np.concatenate([q_b, fit.q_s]), fit.tip_force, model.shape_cols)
+        polished = track_lm(model, q_b, fit.q_s, fit.tip_force, exact, tau_b, sigma, tol, max_time=max_time)
+        spent += 0 if polished.converged else polished.iterations
+        return polished if polished.converged else None
+
+    attempts = [] if A is None else [(A, CARRIED_ITERATIONS, CARRIED_RATIO)]
+    attempts.append((None, TRACK_ITERATIONS, float("inf")))
+    for start, iterations, ratio in attempts:
+        if start is None:
+            start = A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
+        fit = track_lm(model, q_b, q_s, F, start, tau_b, sigma, tol, iterations, max_time, ratio, COARSE_STEP)
+        if fit.converged:
+            final = finish(fit)
+            if final is not None:
+                return replace(final, iterations=final.iterations + spent)
+        else:
+            spent += fit.iterations
+    fit = solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
+    return replace(fit, iterations=fit.iterations + spent)
 
 
 def initial_state(robot, q_b, guess, model, method):

@@ -9,64 +9,78 @@ import time
 
 import numpy as np
 import scipy.linalg
+from scipy.linalg.lapack import dgetrf as _getrf
 
-from .._kernels.gauss_newton import broyden_update, constrained_step
+from .._kernels.residual import Evaluation
+from .._kernels.warm import SETTLED, STOPPED, track_readings
 from ..statics.solve import solve_shape, stiffness_scale
 from .readings import linearise, measured, reading_rows
 from .result import FitResult
 
-__all__ = ["INITIAL_FORCE_STEP", "MAX_FORCE_STEP", "NEAR_STEP", "RESTORE_TOL", "STEP_TOL", "TRACK_ITERATIONS",
-           "solve_lm", "track_lm"]
+__all__ = ["CARRIED_ITERATIONS", "CARRIED_RATIO", "COARSE_STEP", "EXACT_MISFIT", "INITIAL_FORCE_STEP",
+           "MAX_FORCE_STEP", "NEAR_STEP", "RESTORE_TOL", "NOISE_STEP", "STEP_TOL", "TRACK_ITERATIONS", "solve_lm",
+           "track_lm"]
 
 INITIAL_FORCE_STEP = 0.5  # N: trust radius of the force update, doubled after each success
 MAX_FORCE_STEP = 2.0  # N
 TRACK_ITERATIONS = 8  # iterations of the unsafeguarded warm tracking step
+# A tracking step from a carried (Broyden-updated) Jacobian gives up, for the exact one, when a force
+# step is not below this fraction of the one before: on the Table I trajectory of docs/benchmarks.md
+# ("Real time", order 3) a carried Jacobian then converges in 4-6 iterations or is refreshed after
+# 2-3 (8 % of steps); at 0.5 or without the test the slow steps ran on to 7 or 8 iterations.
+CARRIED_RATIO = 0.25
+CARRIED_ITERATIONS = 6  # and it has this many iterations (99 % of those steps converge within them)
 STEP_TOL = 1e-10  # relative size of the last force step at convergence
+NOISE_STEP = 1e-3  # or, in the warm tracking step, this fraction of the best-determined force direction's std
+COARSE_STEP = 0.1  # the same fraction for the approach from an approximate Jacobian, before the exact one polishes
+EXACT_MISFIT = 1e-3  # weighted misfit above which an approximate Jacobian's sensitivity would bias the estimate
 RESTORE_TOL = 1e-3  # restoration tolerance near the optimum, relative to the forward tolerance
 NEAR_STEP = 1e-5  # relative force step below which the iterate counts as near the optimum
 
 
 def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITERATIONS,
-             max_time: float = float("inf")) -> FitResult | None:
+             max_time: float = float("inf"), max_ratio: float = float("inf"),
+             noise_step: float = NOISE_STEP) -> FitResult:
     """Warm tracking step: undamped constrained Gauss-Newton with Broyden updates and no
-    projection, for a state close to the last solution. Returns None unless it converges
-    monotonically within ``max_iter`` iterations and ``max_time`` s (the caller then runs the
-    safeguarded solver, which reports a time limit). The result carries the evaluation at its
-    state (without the tip Jacobian), so that the caller need not evaluate there again.
+    projection, for a state close to the last solution. Converged only if it converges
+    monotonically within ``max_iter`` iterations and ``max_time`` s, each force step below
+    ``max_ratio`` times the one before (:func:`~ctr_fmu._kernels.warm.track_readings`); otherwise
+    the caller goes on with a better Jacobian or the safeguarded solver, which reports a time
+    limit. A converged result carries the evaluation at its state (without the tip Jacobian), so
+    that the caller need not evaluate there again; ``iterations`` counts the residuals evaluated
+    after the first, spent whether it converged or not.
 
-    An iteration is three compiled calls: the residual with ``dR/dF`` (three backward sweeps,
-    :meth:`~ctr_fmu._kernels.residual.StaticModel.evaluate_loads`), the constrained step and the
-    Broyden update (:mod:`ctr_fmu._kernels.gauss_newton`, the arithmetic of :func:`linearise`).
+    The iteration is compiled whole (:func:`ctr_fmu._kernels.warm.track_readings`): per iteration
+    one residual with ``dR/dF`` (three backward sweeps), the constrained step on one factorisation
+    of the shape rows of ``A`` (Broyden's update in product form) and the update of ``A``.
     """
     t0 = time.perf_counter()
-    EI = stiffness_scale(model.robot)
-    meas = measured("lm", tau_b, sigma)
+    nb = model.n_act
     weights = np.diag(reading_rows("lm", sigma)).copy()
+    target = np.asarray(tau_b, dtype=float) / sigma  # m = weights * R_b - target (readings.measured)
     rcond = _EPS * max(A.shape[0] - A.shape[1], 3)  # numpy.linalg.lstsq's rcond=None
     A = np.array(A, dtype=float, order="C")  # updated in place below: never the caller's array
-    dq, dF = np.empty(A.shape[1]), np.empty(3)
-    nb = model.n_act
-    ev, B = model.evaluate_loads(np.concatenate([q_b, q_s]), F)
-    shape = _norm(ev.R[nb:]) / EI
-    for it in range(1, max_iter + 1):
-        m = meas(ev.R[:nb])
-        try:
-            constrained_step(A, B, ev.R, weights, m, rcond, dq, dF)
-        except np.linalg.LinAlgError:
-            return None
-        if shape <= tol and _norm(dF) <= STEP_TOL * (1.0 + _norm(F)):
-            return FitResult(q_s, F, A, True, _norm(m), it - 1, "converged", ev)
-        if time.perf_counter() - t0 > max_time:
-            return None
-        q_n, F_n = q_s + dq, F + dF
-        ev_n, B_n = model.evaluate_loads(np.concatenate([q_b, q_n]), F_n)
-        shape_n = _norm(ev_n.R[nb:]) / EI
-        # R . R is finite iff every entry is (or an entry beyond 1e154: a diverged iterate, refused alike)
-        if not math.isfinite(float(ev_n.R @ ev_n.R)) or (shape_n > max(shape, tol) and it > 1):
-            return None
-        broyden_update(A, dq, dF, ev.R, ev_n.R, B, B_n)
-        q_s, F, ev, B, shape = q_n, F_n, ev_n, B_n, shape_n
-    return None
+    lu, piv, info = _getrf(A[nb:])
+    if info != 0:
+        return FitResult(q_s, F, A, False, np.inf, 0, "singular shape Jacobian")
+    q = np.concatenate([q_b, q_s])
+    F = np.array(F, dtype=float)
+    a = model.arrays
+    R, frames, traj, ws = model.buffers
+    B = np.empty((model.nq, 3))
+    try:
+        status, it, energy = track_readings(q, F, A, lu, piv, weights, target, rcond, stiffness_scale(model.robot), tol,
+                                            STEP_TOL, noise_step, max_iter, max_ratio, model.spatial, model.gravity,
+                                            model.variant_energy, a.ip, a.fp, R, frames, traj, B, ws)
+    except np.linalg.LinAlgError:
+        return FitResult(q_s, F, A, False, np.inf, 0, "the SVD of the step did not converge")
+    if status == STOPPED or time.perf_counter() - t0 > max_time:
+        return FitResult(q[nb:], F, A, False, np.inf, int(it), "no monotone convergence of the tracking iteration")
+    ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())
+    m = weights * ev.R[:nb] - target
+    settled = status == SETTLED
+    return FitResult(q[nb:], F, A, True, _norm(m), int(it), "converged to the noise floor" if settled else "converged",
+                     ev, settled)
 
 
 def _norm(x: np.ndarray) -> float:

@@ -23,7 +23,9 @@ class FitResult:
     """One solver's answer: the shape ``q_s``, the tip force (N), the solver's Jacobian (reused by a
     warm start of the same method), whether it converged, the weighted misfit of the readings, the
     iterations and the solver's message; ``evaluation``, if the solver has one, is the residual's
-    evaluation at exactly ``(q_s, tip_force)`` (the estimator then need not evaluate there again)."""
+    evaluation at exactly ``(q_s, tip_force)`` (the estimator then need not evaluate there again);
+    ``settled``: converged only to a fraction of the force's noise, not to the step tolerance (the
+    warm tracking step, docs/estimation.md "The warm path")."""
 
     q_s: np.ndarray
     tip_force: np.ndarray
@@ -33,6 +35,7 @@ class FitResult:
     iterations: int
     message: str
     evaluation: object = None
+    settled: bool = False
 
 
 @dataclass(frozen=True)

@@ -7,8 +7,10 @@ from __future__ import annotations
 from functools import lru_cache
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf as _getrf
 
 from .._kernels.residual import StaticModel
+from .._kernels.warm import CONVERGED, broyden_shape
 from ..errors import check_vector
 from ..model.robot import Robot
 from . import newton
@@ -48,6 +50,14 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
     (``time_limit``: see :func:`ctr_fmu.statics.newton.solve`)."""
     cols = model.shape_cols
     nb = model.n_act
+    scale = stiffness_scale(model.robot)
+    done = 0
+    if jacobian is not None:
+        fast = _broyden_shape(model, q_b, force, x0, jacobian, load_scale, scale, tol, max_iter)
+        if fast.converged or fast.iterations >= max_iter:
+            return fast
+        # a full step was refused: newton.solve's own next move, the exact Jacobian at the last accepted point
+        x0, jacobian, done = fast.x, None, fast.iterations
 
     def fun(x):
         return model.residual(np.concatenate([q_b, x]), force, load_scale)[nb:]
@@ -55,8 +65,32 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
     def jac(x):
         return model.jacobian(np.concatenate([q_b, x]), force, cols, load_scale)[nb:, :]
 
-    return newton.solve(fun, jac, x0, scale=stiffness_scale(model.robot), tol=tol, max_iter=max_iter,
-                        jacobian=jacobian, max_time=max_time, time_limit=time_limit)
+    r = newton.solve(fun, jac, x0, scale=scale, tol=tol, max_iter=max_iter - done, jacobian=jacobian,
+                     max_time=max_time, time_limit=time_limit)
+    r.iterations += done
+    return r
+
+
+def _broyden_shape(model: StaticModel, q_b, force, x0, jacobian, load_scale, scale, tol, max_iter) -> newton.NewtonResult:
+    """The inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` (full Broyden
+    steps, each kept only if it decreases ``|R_s|`` sufficiently), compiled whole
+    (:func:`ctr_fmu._kernels.warm.broyden_shape`). Converged, or stopped at its last accepted
+    point (``jacobian`` there is the updated approximation)."""
+    A = np.array(jacobian, dtype=float)  # updated in place: never the caller's array
+    lu, piv, info = _getrf(A)
+    q = np.concatenate([q_b, np.asarray(x0, dtype=float)])
+    if info != 0:
+        return newton.NewtonResult(q[model.n_act:], None, A, False, np.inf, 0, 0, "singular Jacobian guess")
+    a = model.arrays
+    R, frames, traj, ws = model.buffers
+    status, it, norm, _ = broyden_shape(q, load_scale * force, model.spatial, load_scale * model.gravity,
+                                        model.variant_energy, a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale,
+                                        tol, max_iter)
+    converged = status == CONVERGED
+    x = q[model.n_act:]
+    message = "converged" if converged else f"no convergence in {it} iterations"
+    return newton.NewtonResult(x, R[model.n_act:].copy() if converged else None, A, converged, float(norm), int(it), 0,
+                               message)
 
 
 def equilibrium_from(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:

@@ -15,13 +15,14 @@ from __future__ import annotations
 import sys
 
 import numpy as np
+from scipy.linalg.lapack import dgetrf
 
 from .._kernels._jit import JIT
 from .._kernels.bases import evaluate as evaluate_basis
-from .._kernels.gauss_newton import broyden_update, constrained_step
 from .._kernels.kinematics import tip_jacobian
 from .._kernels.residual import StaticModel, evaluate, evaluate_with_force_jacobian
 from .._kernels.tangent import residual_jacobian
+from .._kernels.warm import broyden_shape, track_readings
 from ..model.robot import Discretisation, Precurvature, Robot, Tube
 
 __all__ = ["ensure_compiled", "cache_is_warm", "COLD_COMPILE_SECONDS"]
@@ -33,8 +34,8 @@ _state = {"done": False}
 def cache_is_warm() -> bool:
     """``True`` if numba's on-disk cache holds the entry kernels for the current sources (loading
     them takes about a second); ``False`` if they would be compiled."""
-    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, constrained_step,
-                   broyden_update):
+    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, broyden_shape,
+                   track_readings):
         if kernel.signatures:
             continue
         try:
@@ -69,9 +70,14 @@ def _exercise() -> None:
     model.residual(q, force)
     model.evaluate(q, force)
     A = np.ascontiguousarray(model.jacobian(q, force, model.shape_cols))
-    ev, B = model.evaluate_loads(q, force)
-    dq, dF = np.zeros(A.shape[1]), np.zeros(3)  # the warm estimation step's dense algebra
-    constrained_step(A, B, ev.R, np.ones(4), np.ones(4), 1e-15, dq, dF)
-    broyden_update(A, dq + 1.0, dF, ev.R, ev.R, B, B)
+    model.evaluate_loads(q, force)
+    # the warm loops (statics.solve, estimation.lm), with the argument types of their callers
+    a, (R, frames, traj, ws) = model.arrays, model.buffers
+    A_s = np.array(A[4:], order="C")
+    lu, piv, _ = dgetrf(A_s)
+    broyden_shape(q.copy(), force, True, model.gravity, True, a.ip, a.fp, R, frames, traj, ws, A_s, lu, piv, 1.0, 1e-10, 2)
+    lu, piv, _ = dgetrf(A[4:])
+    track_readings(q.copy(), force.copy(), A.copy(), lu, piv, np.ones(4), np.zeros(4), 1e-15, 1.0, 1e-10, 1e-10, 1e-3, 2, 0.5,
+                   True, model.gravity, True, a.ip, a.fp, R, frames, traj, np.empty((model.nq, 3)), ws)
     evaluate_basis("monomial", [0.01], 0.0, 0.1, 1)  # the Python-side fits of the unloaded guess
 

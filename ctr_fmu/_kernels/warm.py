@@ -1,0 +1,165 @@
+"""The warm solves' inner loops, compiled whole: each iteration is one residual evaluation and a few
+triangular solves, with no interpreter in between (docs/benchmarks.md "Real time").
+
+* :func:`broyden_shape`: the shape rows ``R_s(q_b, q_s) = 0`` at fixed base kinematics and load
+  (seed eq. 13), by full Broyden steps from a factorised approximate Jacobian, exactly the
+  inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` (a step is taken only if it
+  decreases ``|R_s|`` by the same sufficient-decrease test). It stops at the first step that does
+  not, and the caller goes on from the last accepted point with the exact Jacobian.
+* :func:`track_readings`: the warm tracking step of the ``lm`` estimation
+  (:func:`ctr_fmu.estimation.lm.track_lm`): undamped constrained Gauss-Newton on ``(q_s, F)``
+  (docs/estimation.md) with Broyden updates of ``dR/dq_s``; ``dR/dF`` is taken exactly at the
+  starting point and held (its three backward sweeps cost most of a residual; over one warm step it
+  barely changes, and the converged state is the residual's own zero whatever the step matrix).
+
+Both keep the Jacobian's inverse in product form on one ``getrf`` factorisation
+(:mod:`ctr_fmu._kernels.gauss_newton`) and update the explicit Jacobian as well, which the caller
+keeps for the next warm start.
+"""
+
+import numpy as np
+
+from ._jit import njit
+from .gauss_newton import apply_inverse, broyden_update, constrained_step, push_inverse_update
+from .residual import evaluate, evaluate_with_force_jacobian
+
+__all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_shape", "track_readings"]
+
+CONVERGED = 1
+SETTLED = 2  # track_readings: the force steps settled below the noise floor, not below step_tol
+STOPPED = 0  # a step was refused, a Jacobian update was singular, or the iterations ran out
+SUFFICIENT_DECREASE = 1e-4  # statics.newton's test for a full step: |R_s| < (1 - 1e-4) |R_s| before
+
+
+@njit
+def _norm(x):
+    s = 0.0
+    for v in x:
+        s += v * v
+    return np.sqrt(s)
+
+
+@njit
+def broyden_shape(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws, A, lu, piv, scale, tol,
+                  max_iter):
+    """Full Broyden steps on the shape rows from ``q`` (``q[nb:]`` updated in place to the last
+    accepted iterate), ``A`` (n x n, ``getrf`` factors ``lu``, ``piv``) updated in place.
+
+    Convergence is ``|R_s| / scale <= tol``. Returns ``(status, iterations, norm, energy)``:
+    :data:`CONVERGED` with ``R`` the residual at ``q``, or :data:`STOPPED` (``R`` is then scratch).
+    """
+    n = A.shape[0]
+    nq = q.shape[0]
+    nb = nq - n
+    S = np.empty((max_iter, n))
+    Z = np.empty((max_iter, n))
+    f = np.empty(n)
+    step = np.empty(n)
+    work = np.empty(n)
+    q_n = q.copy()
+    E = evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+    for i in range(n):
+        f[i] = R[nb + i]
+    norm = _norm(f) / scale
+    if not np.isfinite(norm):
+        return STOPPED, 0, norm, E
+    k = 0
+    while norm > tol:
+        if k >= max_iter:
+            return STOPPED, k, norm, E
+        for i in range(n):
+            step[i] = -f[i]
+        apply_inverse(lu, piv, S, Z, k, step)
+        for i in range(n):
+            q_n[nb + i] = q[nb + i] + step[i]
+        E_n = evaluate(q_n, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+        norm_n = _norm(R[nb:]) / scale
+        if not (np.isfinite(norm_n) and norm_n < (1.0 - SUFFICIENT_DECREASE) * norm):
+            return STOPPED, k, norm, E
+        ss = 0.0
+        for i in range(n):
+            work[i] = R[nb + i] - f[i]  # y = f_new - f
+            ss += step[i] * step[i]
+        for i in range(n):  # A += (y - A s) s^T / s^T s
+            t = work[i]
+            for p in range(n):
+                t -= A[i, p] * step[p]
+            t /= ss
+            for p in range(n):
+                A[i, p] += t * step[p]
+        pushed = push_inverse_update(lu, piv, S, Z, k, step, work.copy(), work)
+        for i in range(n):
+            q[nb + i] = q_n[nb + i]
+            f[i] = R[nb + i]
+        norm, E = norm_n, E_n
+        k += 1
+        if not pushed and norm > tol:
+            return STOPPED, k, norm, E
+    return CONVERGED, k, norm, E
+
+
+@njit
+def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_tol, noise_step, max_iter, max_ratio,
+                   spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws):
+    """The warm tracking iteration from ``(q, F)`` (both updated in place to the last accepted
+    iterate), ``A`` ((nb + n) x n) updated in place, ``lu``/``piv`` the ``getrf`` factors of its
+    shape rows ``A[nb:]``. The readings' scaled misfit is ``m = weights * R[:nb] - target``.
+
+    Converged when the shape rows satisfy ``|R_s| / scale <= tol`` and the next force step is below
+    ``step_tol (1 + |F|)`` or ``noise_step / s_max(G)``, that fraction of the standard deviation of
+    the best-determined force direction: with noisy readings the misfit stays finite, and the
+    force steps of an approximate Jacobian settle only to that level (docs/estimation.md, "The
+    warm path"). An iterate is refused (:data:`STOPPED`) when its residual is not finite
+    or, after the first step, when its shape rows grew beyond ``max(|R_s| before, tol)``: the state
+    was too far for an undamped step. The iteration also stops when a force step is not below
+    ``max_ratio`` times the one before (while both are above ``100 step_tol (1 + |F|)``): the
+    Jacobian it started from is too far off to be worth updating (a contraction test as in the
+    chord method's Jacobian refresh; ``inf`` never stops). Returns ``(status, iterations, energy)``:
+    :data:`CONVERGED` (below ``step_tol``) or :data:`SETTLED` (below the noise floor only), with
+    ``R``, ``B``, ``frames`` those of ``(q, F)``, or :data:`STOPPED`.
+    """
+    nq, n = A.shape
+    nb = nq - n
+    S = np.empty((max_iter, n))
+    Z = np.empty((max_iter, n))
+    m = np.empty(nb)
+    dq = np.empty(n)
+    dF = np.empty(3)
+    y = np.empty(nq)
+    work = np.empty(n)
+    q_n = q.copy()
+    F_n = F.copy()
+    R_o = np.empty(nq)
+    E = evaluate_with_force_jacobian(q, F, spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws)
+    shape = _norm(R[nb:]) / scale
+    previous = np.inf  # the last force step
+    for it in range(1, max_iter + 1):
+        for i in range(nb):
+            m[i] = weights[i] * R[i] - target[i]
+        s_max = constrained_step(A, B, R, weights, m, rcond, lu, piv, S, Z, it - 1, dq, dF)
+        step = _norm(dF)
+        if not (np.isfinite(_norm(dq)) and np.isfinite(step)):
+            return STOPPED, it - 1, E
+        tight = step_tol * (1.0 + _norm(F))
+        floor = max(tight, noise_step / s_max)
+        if shape <= tol and step <= floor:
+            return (CONVERGED if step <= tight else SETTLED), it - 1, E
+        if it == max_iter or (step > max_ratio * previous and step > 100.0 * floor):
+            break
+        previous = step
+        for i in range(n):
+            q_n[nb + i] = q[nb + i] + dq[i]
+        for j in range(3):
+            F_n[j] = F[j] + dF[j]
+        R_o[:] = R
+        E_n = evaluate(q_n, F_n, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+        shape_n = _norm(R[nb:]) / scale
+        if not np.isfinite(_norm(R)) or (shape_n > max(shape, tol) and it > 1):
+            return STOPPED, it - 1, E
+        broyden_update(A, dq, dF, R_o, R, B, B, y)
+        if not push_inverse_update(lu, piv, S, Z, it - 1, dq, y[nb:], work):
+            return STOPPED, it - 1, E
+        q[nb:] = q_n[nb:]
+        F[:] = F_n
+        shape, E = shape_n, E_n
+    return STOPPED, max_iter, E
