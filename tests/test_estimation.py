@@ -246,3 +246,50 @@ def test_a_warm_estimate_reports_the_state_it_returns(robot):
     assert np.array_equal(eq.tau_b, [-ev.R[0], -ev.R[1], ev.R[2], ev.R[3]])
     assert np.array_equal(eq.tip_position, ev.g_tip[:3, 3]) and np.array_equal(eq.frames, ev.frames)
     assert eq.residual_norm == np.linalg.norm(ev.R[4:]) / stiffness_scale(robot) and eq.energy == ev.energy
+
+
+def test_the_readings_target_makes_the_misfit_affine():
+    """``reading_rows @ R_b - reading_target`` is ``measured`` for both methods, two and three tubes
+    (the compiled warm loops use the affine form)."""
+    from ctr_fmu.estimation.readings import measured, reading_rows, reading_std, reading_target
+
+    rng = np.random.default_rng(8)
+    for n in (2, 3):
+        sigma = reading_std(1e-3, 0.01, n) * rng.uniform(0.5, 2.0, 2 * n)
+        tau_b, R_b = rng.normal(size=2 * n), rng.normal(size=2 * n)
+        for method in ("lm", "summed"):
+            affine = reading_rows(method, sigma) @ R_b - reading_target(method, tau_b, sigma)
+            assert np.allclose(affine, measured(method, tau_b, sigma)(R_b), rtol=1e-13, atol=1e-13)
+
+
+def test_summed_tracking_runs_compiled_broyden_steps_to_the_exact_solution():
+    """The two-tube ``summed`` tracker's warm start takes the compiled Broyden steps
+    (``_kernels.warm.broyden_square`` with the summed rows): along the real-time trajectory with
+    noisy readings most steps need no exact Jacobian, and each estimate solves the square summed
+    system: the same force as a cold-started Newton solve with exact Jacobians (``newton.solve``
+    from the previous estimate, no Jacobian given) within 1e-9 N."""
+    from ctr_fmu._kernels.residual import StaticModel
+    from ctr_fmu.estimation.readings import reading_std
+    from ctr_fmu.estimation.summed import solve_summed
+    from ctr_fmu.model.shipped import shipped_models
+    from ctr_fmu.statics.solve import TOL, static_model
+    from ctr_fmu.validation.realtime import tracker_trajectory
+
+    robot = ctr_fmu.load_robot(shipped_models() / "table1.toml").with_discretisation(basis_order=3)
+    sigma = reading_std(1e-3, 0.01, 2)
+    rng = np.random.default_rng(5)
+    path = [(q_b, eq.tau_b + rng.normal(size=4) * sigma, eq) for q_b, _, eq in tracker_trajectory(robot, 10)]
+    model = static_model(robot, "spatial", "energy", None)
+    tracker = ctr_fmu.EstimatorTracker(robot, method="summed", frame="spatial", reading_std=sigma, initial=path[0][2])
+    calls, exact, refreshed = [], StaticModel.jacobian, 0
+    previous = tracker.step(*path[0][:2])
+    for q_b, tau_b, _ in path[1:]:
+        calls.clear()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(StaticModel, "jacobian", lambda self, *a, **k: calls.append(1) or exact(self, *a, **k))
+            est = tracker.step(q_b, tau_b)
+        refreshed += len(calls)
+        ref = solve_summed(model, q_b, previous.equilibrium.q_s, previous.tip_force, None, tau_b, sigma, TOL, 50, 30.0)
+        assert est.converged and ref.converged and np.abs(est.tip_force - ref.tip_force).max() < 1e-9
+        previous = est
+    assert refreshed < (len(path) - 1) // 2

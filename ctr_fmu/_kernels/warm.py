@@ -1,11 +1,13 @@
 """The warm solves' inner loops, compiled whole: each iteration is one residual evaluation and a few
 triangular solves, with no interpreter in between (docs/benchmarks.md "Real time").
 
-* :func:`broyden_shape`: the shape rows ``R_s(q_b, q_s) = 0`` at fixed base kinematics and load
-  (seed eq. 13), by full Broyden steps from a factorised approximate Jacobian, exactly the
-  inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` (a step is taken only if it
-  decreases ``|R_s|`` by the same sufficient-decrease test). It stops at the first step that does
-  not, and the caller goes on from the last accepted point with the exact Jacobian.
+* :func:`broyden_square`: a square system, the shape rows ``R_s(q_b, q_s) = 0`` at fixed base
+  kinematics and load (seed eq. 13), or with the tip force as unknown and the summed readings as
+  rows (the two-tube ``summed`` estimation), by full Broyden steps from a factorised approximate
+  Jacobian: exactly the inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` (a
+  step is taken only if it decreases the residual's norm by the same sufficient-decrease test). It
+  stops at the first step that does not, and the caller goes on from the last accepted point with
+  the exact Jacobian.
 * :func:`track_readings`: the warm tracking step of the ``lm`` estimation
   (:func:`ctr_fmu.estimation.lm.track_lm`): undamped constrained Gauss-Newton on ``(q_s, F)``
   (docs/estimation.md) with Broyden updates of ``dR/dq_s``; ``dR/dF`` is taken exactly at the
@@ -23,7 +25,7 @@ from ._jit import njit
 from .gauss_newton import apply_inverse, broyden_update, constrained_step, push_inverse_update
 from .residual import evaluate, evaluate_with_force_jacobian
 
-__all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_shape", "track_readings"]
+__all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_square", "track_readings"]
 
 CONVERGED = 1
 SETTLED = 2  # track_readings: the force steps settled below the noise floor, not below step_tol
@@ -40,62 +42,87 @@ def _norm(x):
 
 
 @njit
-def broyden_shape(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws, A, lu, piv, scale, tol,
-                  max_iter):
-    """Full Broyden steps on the shape rows from ``q`` (``q[nb:]`` updated in place to the last
-    accepted iterate), ``A`` (n x n, ``getrf`` factors ``lu``, ``piv``) updated in place.
+def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws, A, lu, piv,
+                   scale, tol, max_iter):
+    """Full Broyden steps on a square system from ``A`` (``getrf`` factors ``lu``, ``piv``;
+    updated in place). The unknowns are ``y = [q_s, F[:k]]``, ``k = P.shape[0]``, updated in place
+    in ``q[nb:]`` and ``F`` to the last accepted iterate; the rows are
+    ``f = [R_s / row_scale, P R_b - t]``. ``k = 0`` is the forward problem's shape rows at the
+    fixed load ``F``; ``k = 3`` with the summed reading rows ``P`` (3 x 4) the two-tube summed
+    estimation (docs/model.md §5.6).
 
-    Convergence is ``|R_s| / scale <= tol``. Returns ``(status, iterations, norm, energy)``:
-    :data:`CONVERGED` with ``R`` the residual at ``q``, or :data:`STOPPED` (``R`` is then scratch).
+    Convergence is ``|f| / scale <= tol``. Returns ``(status, iterations, norm, energy)``:
+    :data:`CONVERGED` with ``R`` the residual at ``(q, F)``, or :data:`STOPPED` (``R`` is then
+    scratch).
     """
-    n = A.shape[0]
+    m = A.shape[0]
+    k = P.shape[0]
+    n = m - k
     nq = q.shape[0]
     nb = nq - n
-    S = np.empty((max_iter, n))
-    Z = np.empty((max_iter, n))
-    f = np.empty(n)
-    step = np.empty(n)
-    work = np.empty(n)
+    S = np.empty((max_iter, m))
+    Z = np.empty((max_iter, m))
+    f = np.empty(m)
+    f_n = np.empty(m)
+    step = np.empty(m)
+    work = np.empty(m)
     q_n = q.copy()
-    E = evaluate(q, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
-    for i in range(n):
-        f[i] = R[nb + i]
+    F_n = F.copy()
+    E = evaluate(q, F, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+    _square_rows(R, P, t, row_scale, nb, f)
     norm = _norm(f) / scale
     if not np.isfinite(norm):
         return STOPPED, 0, norm, E
-    k = 0
+    it = 0
     while norm > tol:
-        if k >= max_iter:
-            return STOPPED, k, norm, E
-        for i in range(n):
+        if it >= max_iter:
+            return STOPPED, it, norm, E
+        for i in range(m):
             step[i] = -f[i]
-        apply_inverse(lu, piv, S, Z, k, step)
+        apply_inverse(lu, piv, S, Z, it, step)
         for i in range(n):
             q_n[nb + i] = q[nb + i] + step[i]
-        E_n = evaluate(q_n, force, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
-        norm_n = _norm(R[nb:]) / scale
+        for i in range(k):
+            F_n[i] = F[i] + step[n + i]
+        E_n = evaluate(q_n, F_n, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
+        _square_rows(R, P, t, row_scale, nb, f_n)
+        norm_n = _norm(f_n) / scale
         if not (np.isfinite(norm_n) and norm_n < (1.0 - SUFFICIENT_DECREASE) * norm):
-            return STOPPED, k, norm, E
+            return STOPPED, it, norm, E
         ss = 0.0
-        for i in range(n):
-            work[i] = R[nb + i] - f[i]  # y = f_new - f
+        for i in range(m):
+            work[i] = f_n[i] - f[i]  # y = f_new - f
             ss += step[i] * step[i]
-        for i in range(n):  # A += (y - A s) s^T / s^T s
-            t = work[i]
-            for p in range(n):
-                t -= A[i, p] * step[p]
-            t /= ss
-            for p in range(n):
-                A[i, p] += t * step[p]
-        pushed = push_inverse_update(lu, piv, S, Z, k, step, work.copy(), work)
-        for i in range(n):
-            q[nb + i] = q_n[nb + i]
-            f[i] = R[nb + i]
+        for i in range(m):  # A += (y - A s) s^T / s^T s
+            r = work[i]
+            for p in range(m):
+                r -= A[i, p] * step[p]
+            r /= ss
+            for p in range(m):
+                A[i, p] += r * step[p]
+        pushed = push_inverse_update(lu, piv, S, Z, it, step, work.copy(), work)
+        q[nb:] = q_n[nb:]
+        F[:] = F_n
+        f[:] = f_n
         norm, E = norm_n, E_n
-        k += 1
+        it += 1
         if not pushed and norm > tol:
-            return STOPPED, k, norm, E
-    return CONVERGED, k, norm, E
+            return STOPPED, it, norm, E
+    return CONVERGED, it, norm, E
+
+
+@njit
+def _square_rows(R, P, t, row_scale, nb, f):
+    """``f = [R_s / row_scale, P R_b - t]`` (:func:`broyden_square`)."""
+    k = P.shape[0]
+    n = f.shape[0] - k
+    for i in range(n):
+        f[i] = R[nb + i] / row_scale
+    for i in range(k):
+        r = -t[i]
+        for j in range(nb):
+            r += P[i, j] * R[j]
+        f[n + i] = r
 
 
 @njit

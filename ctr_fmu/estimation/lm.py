@@ -14,7 +14,7 @@ from scipy.linalg.lapack import dgetrf as _getrf
 from .._kernels.residual import Evaluation
 from .._kernels.warm import SETTLED, STOPPED, track_readings
 from ..statics.solve import solve_shape, stiffness_scale
-from .readings import linearise, measured, reading_rows
+from .readings import linearise, measured, reading_rows, reading_target, signs
 from .result import FitResult
 
 __all__ = ["CARRIED_ITERATIONS", "CARRIED_RATIO", "COARSE_STEP", "EXACT_MISFIT", "INITIAL_FORCE_STEP",
@@ -56,8 +56,8 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
     """
     t0 = time.perf_counter()
     nb = model.n_act
-    weights = np.diag(reading_rows("lm", sigma)).copy()
-    target = np.asarray(tau_b, dtype=float) / sigma  # m = weights * R_b - target (readings.measured)
+    weights = signs(len(sigma) // 2) / sigma  # the diagonal of reading_rows("lm", sigma)
+    target = reading_target("lm", tau_b, sigma)  # m = weights * R_b - target (readings.measured)
     rcond = _EPS * max(A.shape[0] - A.shape[1], 3)  # numpy.linalg.lstsq's rcond=None
     A = np.array(A, dtype=float, order="C")  # updated in place below: never the caller's array
     lu, piv, info = _getrf(A[nb:])

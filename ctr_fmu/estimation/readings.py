@@ -11,7 +11,7 @@ from .._kernels.residual import StaticModel
 from ..errors import InvalidInputError, check_vector
 
 __all__ = ["DEFAULT_READING_STD", "LEVER_ARM", "READINGS", "SIGN", "checked_reading_std", "linearise", "measured",
-           "reading_names", "reading_rows", "reading_std", "sensitivity", "signs"]
+           "reading_names", "reading_rows", "reading_std", "reading_target", "sensitivity", "signs"]
 
 LEVER_ARM = 0.01  # m: default ratio of torque to force reading noise
 
@@ -57,6 +57,15 @@ def measured(method, tau_b, sigma):
     target = np.concatenate([[np.sum(tau_b[:n])], tau_b[n:]])
     scale = np.concatenate([[np.sqrt(np.sum(sigma[:n] ** 2))], sigma[n:]])
     return lambda Rb: (np.concatenate([[-np.sum(Rb[:n])], Rb[n:2 * n]]) - target) / scale
+
+
+def reading_target(method, tau_b, sigma):
+    """``t`` with ``measured(method, tau_b, sigma)(R_b) = reading_rows(method, sigma) @ R_b - t``:
+    the scaled misfit as an affine map of the base rows, for the compiled warm loops."""
+    n = len(tau_b) // 2
+    if method == "lm":
+        return np.asarray(tau_b, dtype=float) / sigma
+    return np.concatenate([[np.sum(tau_b[:n]) / np.sqrt(np.sum(sigma[:n] ** 2))], tau_b[n:] / sigma[n:]])
 
 
 def reading_rows(method, sigma):

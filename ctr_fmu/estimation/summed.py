@@ -8,8 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from ..statics import newton
-from ..statics.solve import stiffness_scale
-from .readings import measured, reading_rows
+from ..statics.solve import broyden_kernel, stiffness_scale
+from .readings import measured, reading_rows, reading_target
 from .result import FitResult
 
 __all__ = ["solve_summed"]
@@ -37,8 +37,18 @@ def solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -
         bottom = P @ np.hstack([A[:nb], B[:nb]])
         return np.vstack([top, bottom])
 
-    r = newton.solve(fun, jac, np.concatenate([q_s, F]), scale=1.0, tol=tol, max_iter=max_iter,
-                     jacobian=A, max_time=max_time)
+    done, y0 = 0, np.concatenate([q_s, F])
+    if A is not None:  # the warm start's full Broyden steps, compiled whole (statics.solve.broyden_kernel)
+        q, F = np.concatenate([q_b, q_s]), np.array(F, dtype=float)
+        fast, ev = broyden_kernel(model, q, F, A, P, reading_target("summed", tau_b, sigma), EI, model.gravity, 1.0,
+                                  tol, max_iter)
+        if fast.converged:
+            return FitResult(q[nb:], F, fast.jacobian, True, float(np.linalg.norm(meas(ev.R[:nb]))), fast.iterations,
+                             "converged", ev)
+        y0, A, done = np.concatenate([q[nb:], F]), None, fast.iterations  # newton.solve's next move: the exact Jacobian
+        if done >= max_iter:
+            return FitResult(y0[:n], y0[n:], fast.jacobian, False, np.inf, done, f"no convergence in {max_iter} iterations")
+    r = newton.solve(fun, jac, y0, scale=1.0, tol=tol, max_iter=max_iter - done, jacobian=A, max_time=max_time)
     y = r.x
     misfit = float(np.linalg.norm(meas(model.residual(np.concatenate([q_b, y[:n]]), y[n:])[:nb])))
-    return FitResult(y[:n], y[n:], r.jacobian, r.converged, misfit, r.iterations, r.message)
+    return FitResult(y[:n], y[n:], r.jacobian, r.converged, misfit, r.iterations + done, r.message)

@@ -28,6 +28,9 @@ MIN_NORM_RCOND = 1e-13
 
 @dataclass
 class NewtonResult:
+    """A solve's answer; ``evaluation``, where the solver kept one, is the residual's evaluation at
+    exactly ``x`` (:class:`ctr_fmu._kernels.residual.Evaluation`, without the tip Jacobian)."""
+
     x: np.ndarray
     f: np.ndarray
     jacobian: np.ndarray
@@ -36,6 +39,7 @@ class NewtonResult:
     iterations: int
     jacobian_evaluations: int
     message: str
+    evaluation: object = None
 
 
 def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobian=None,

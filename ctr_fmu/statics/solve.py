@@ -9,15 +9,15 @@ from functools import lru_cache
 import numpy as np
 from scipy.linalg.lapack import dgetrf as _getrf
 
-from .._kernels.residual import StaticModel
-from .._kernels.warm import CONVERGED, broyden_shape
+from .._kernels.residual import Evaluation, StaticModel
+from .._kernels.warm import CONVERGED, broyden_square
 from ..errors import check_vector
 from ..model.robot import Robot
 from . import newton
 from .equilibrium import Equilibrium
 from .warmup import ensure_compiled
 
-__all__ = ["TOL", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model",
+__all__ = ["TOL", "broyden_kernel", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model",
            "stiffness_scale"]
 
 TOL = 1e-10  # shape-row residual / (EI1 + ... + EIN)
@@ -72,31 +72,45 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
 
 
 def _broyden_shape(model: StaticModel, q_b, force, x0, jacobian, load_scale, scale, tol, max_iter) -> newton.NewtonResult:
-    """The inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` (full Broyden
-    steps, each kept only if it decreases ``|R_s|`` sufficiently), compiled whole
-    (:func:`ctr_fmu._kernels.warm.broyden_shape`). Converged, or stopped at its last accepted
+    """The inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` on the shape rows
+    (full Broyden steps, each kept only if it decreases ``|R_s|`` sufficiently), compiled whole
+    (:func:`ctr_fmu._kernels.warm.broyden_square`). Converged, or stopped at its last accepted
     point (``jacobian`` there is the updated approximation)."""
-    A = np.array(jacobian, dtype=float)  # updated in place: never the caller's array
-    lu, piv, info = _getrf(A)
     q = np.concatenate([q_b, np.asarray(x0, dtype=float)])
+    F = load_scale * np.asarray(force, dtype=float)
+    no_rows = np.zeros((0, model.n_act))  # P of the shape rows alone: no force unknowns
+    r, ev = broyden_kernel(model, q, F, jacobian, no_rows, np.zeros(0), 1.0, load_scale * model.gravity, scale, tol,
+                           max_iter)
+    r.x = q[model.n_act:]
+    if ev is not None:
+        r.f = ev.R[model.n_act:].copy()
+    return r
+
+
+def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity, scale, tol, max_iter):
+    """:func:`ctr_fmu._kernels.warm.broyden_square` from the approximate Jacobian ``jacobian``
+    (copied), ``q`` and ``F`` updated in place. Returns ``(NewtonResult, Evaluation at the
+    solution or None)``; the result's ``x`` and ``f`` are the caller's to fill."""
+    A = np.array(jacobian, dtype=float, order="C")  # updated in place: never the caller's array
+    lu, piv, info = _getrf(A)
     if info != 0:
-        return newton.NewtonResult(q[model.n_act:], None, A, False, np.inf, 0, 0, "singular Jacobian guess")
+        return newton.NewtonResult(None, None, A, False, np.inf, 0, 0, "singular Jacobian guess"), None
     a = model.arrays
     R, frames, traj, ws = model.buffers
-    status, it, norm, _ = broyden_shape(q, load_scale * force, model.spatial, load_scale * model.gravity,
-                                        model.variant_energy, a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale,
-                                        tol, max_iter)
-    converged = status == CONVERGED
-    x = q[model.n_act:]
-    message = "converged" if converged else f"no convergence in {it} iterations"
-    return newton.NewtonResult(x, R[model.n_act:].copy() if converged else None, A, converged, float(norm), int(it), 0,
-                               message)
+    status, it, norm, energy = broyden_square(q, F, P, t, row_scale, model.spatial, gravity, model.variant_energy,
+                                              a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale, tol, max_iter)
+    if status != CONVERGED:
+        return newton.NewtonResult(None, None, A, False, float(norm), int(it), 0, f"no convergence in {it} iterations"), None
+    ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())  # at (q, F): the last one evaluated
+    return newton.NewtonResult(None, None, A, True, float(norm), int(it), 0, "converged", ev), ev
 
 
 def equilibrium_from(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:
     """The :class:`Equilibrium` of a Newton result of the shape rows (:func:`solve_shape`)."""
     q = np.concatenate([q_b, result.x])
-    if load_factor == 1.0:  # the full load: no tip Jacobian (the equilibrium keeps none), three sweeps instead of six
+    if result.evaluation is not None:  # the solver's own evaluation at x, under the load it solved for
+        ev = result.evaluation
+    elif load_factor == 1.0:  # the full load: no tip Jacobian (the equilibrium keeps none), three sweeps instead of six
         ev, _ = model.evaluate_loads(q, force)
     else:
         ev = model.evaluate(q, force, load_factor)

@@ -22,7 +22,7 @@ from .._kernels.bases import evaluate as evaluate_basis
 from .._kernels.kinematics import tip_jacobian
 from .._kernels.residual import StaticModel, evaluate, evaluate_with_force_jacobian
 from .._kernels.tangent import residual_jacobian
-from .._kernels.warm import broyden_shape, track_readings
+from .._kernels.warm import broyden_square, track_readings
 from ..model.robot import Discretisation, Precurvature, Robot, Tube
 
 __all__ = ["ensure_compiled", "cache_is_warm", "COLD_COMPILE_SECONDS"]
@@ -34,7 +34,7 @@ _state = {"done": False}
 def cache_is_warm() -> bool:
     """``True`` if numba's on-disk cache holds the entry kernels for the current sources (loading
     them takes about a second); ``False`` if they would be compiled."""
-    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, broyden_shape,
+    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, broyden_square,
                    track_readings):
         if kernel.signatures:
             continue
@@ -75,7 +75,8 @@ def _exercise() -> None:
     a, (R, frames, traj, ws) = model.arrays, model.buffers
     A_s = np.array(A[4:], order="C")
     lu, piv, _ = dgetrf(A_s)
-    broyden_shape(q.copy(), force, True, model.gravity, True, a.ip, a.fp, R, frames, traj, ws, A_s, lu, piv, 1.0, 1e-10, 2)
+    broyden_square(q.copy(), force.copy(), np.zeros((0, 4)), np.zeros(0), 1.0, True, model.gravity, True, a.ip, a.fp, R,
+                   frames, traj, ws, A_s, lu, piv, 1.0, 1e-10, 2)
     lu, piv, _ = dgetrf(A[4:])
     track_readings(q.copy(), force.copy(), A.copy(), lu, piv, np.ones(4), np.zeros(4), 1e-15, 1.0, 1e-10, 1e-10, 1e-3, 2, 0.5,
                    True, model.gravity, True, a.ip, a.fp, R, frames, traj, np.empty((model.nq, 3)), ws)
