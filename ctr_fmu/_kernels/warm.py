@@ -126,19 +126,20 @@ def _square_rows(R, P, t, row_scale, nb, f):
 
 
 @njit
-def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_tol, noise_step, max_iter, max_ratio,
-                   spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws):
+def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_tol, noise_step, exact_misfit, max_iter,
+                   max_ratio, spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws):
     """The warm tracking iteration from ``(q, F)`` (both updated in place to the last accepted
     iterate), ``A`` ((nb + n) x n) updated in place, ``lu``/``piv`` the ``getrf`` factors of its
     shape rows ``A[nb:]``. The readings' scaled misfit is ``m = weights * R[:nb] - target``.
 
     Converged when the shape rows satisfy ``|R_s| / scale <= tol`` and the next force step is below
-    ``step_tol (1 + |F|)`` or ``noise_step / s_max(G)``, that fraction of the standard deviation of
-    the best-determined force direction: with noisy readings the misfit stays finite, and the
-    force steps of an approximate Jacobian settle only to that level (docs/estimation.md, "The
-    warm path"). An iterate is refused (:data:`STOPPED`) when its residual is not finite
-    or, after the first step, when its shape rows grew beyond ``max(|R_s| before, tol)``: the state
-    was too far for an undamped step. The iteration also stops when a force step is not below
+    ``step_tol (1 + |F|)``; or, where the misfit ``|m|`` is above ``exact_misfit`` (noisy
+    readings), below ``noise_step / s_max(G)``, that fraction of the standard deviation of the
+    best-determined force direction: the misfit then stays finite, and the force steps of an
+    approximate Jacobian settle only to that level (docs/estimation.md, "The warm path"). An
+    iterate is refused (:data:`STOPPED`) when its residual is not finite or, after the first step,
+    when its shape rows grew beyond ``max(|R_s| before, tol)``: the state was too far for an
+    undamped step. The iteration also stops when a force step is not below
     ``max_ratio`` times the one before (while both are above ``100 step_tol (1 + |F|)``): the
     Jacobian it started from is too far off to be worth updating (a contraction test as in the
     chord method's Jacobian refresh; ``inf`` never stops). Returns ``(status, iterations, energy)``:
@@ -168,7 +169,7 @@ def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_to
         if not (np.isfinite(_norm(dq)) and np.isfinite(step)):
             return STOPPED, it - 1, E
         tight = step_tol * (1.0 + _norm(F))
-        floor = max(tight, noise_step / s_max)
+        floor = max(tight, noise_step / s_max) if _norm(m) > exact_misfit else tight
         if shape <= tol and step <= floor:
             return (CONVERGED if step <= tight else SETTLED), it - 1, E
         if it == max_iter or (step > max_ratio * previous and step > 100.0 * floor):

@@ -70,8 +70,8 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
     B = np.empty((model.nq, 3))
     try:
         status, it, energy = track_readings(q, F, A, lu, piv, weights, target, rcond, stiffness_scale(model.robot), tol,
-                                            STEP_TOL, noise_step, max_iter, max_ratio, model.spatial, model.gravity,
-                                            model.variant_energy, a.ip, a.fp, R, frames, traj, B, ws)
+                                            STEP_TOL, noise_step, EXACT_MISFIT, max_iter, max_ratio, model.spatial,
+                                            model.gravity, model.variant_energy, a.ip, a.fp, R, frames, traj, B, ws)
     except np.linalg.LinAlgError:
         return FitResult(q_s, F, A, False, np.inf, 0, "the SVD of the step did not converge")
     if status == STOPPED or time.perf_counter() - t0 > max_time:

@@ -78,7 +78,7 @@ def _exercise() -> None:
     broyden_square(q.copy(), force.copy(), np.zeros((0, 4)), np.zeros(0), 1.0, True, model.gravity, True, a.ip, a.fp, R,
                    frames, traj, ws, A_s, lu, piv, 1.0, 1e-10, 2)
     lu, piv, _ = dgetrf(A[4:])
-    track_readings(q.copy(), force.copy(), A.copy(), lu, piv, np.ones(4), np.zeros(4), 1e-15, 1.0, 1e-10, 1e-10, 1e-3, 2, 0.5,
-                   True, model.gravity, True, a.ip, a.fp, R, frames, traj, np.empty((model.nq, 3)), ws)
+    track_readings(q.copy(), force.copy(), A.copy(), lu, piv, np.ones(4), np.zeros(4), 1e-15, 1.0, 1e-10, 1e-10, 1e-3,
+                   1e-3, 2, 0.5, True, model.gravity, True, a.ip, a.fp, R, frames, traj, np.empty((model.nq, 3)), ws)
     evaluate_basis("monomial", [0.01], 0.0, 0.1, 1)  # the Python-side fits of the unloaded guess
 
