@@ -167,7 +167,8 @@ def test_compiled_warm_start_takes_the_interpreted_solvers_steps(robot, step):
     """The warm start's compiled Broyden iterations (``_kernels.warm.broyden_shape``) are those of
     ``statics.newton.solve`` with an approximate Jacobian: from the same guess and Jacobian both
     take the same number of steps to the same state (round-off apart), and the compiled loop hands
-    back the updated Jacobian; where its first full step is refused it stops without moving."""
+    back the updated Jacobian; where its first full step is refused it goes on from the exact
+    Jacobian, as ``newton.solve`` does."""
     from ctr_fmu.statics import newton
     from ctr_fmu.statics.solve import _broyden_shape, static_model, stiffness_scale
 
@@ -182,6 +183,7 @@ def test_compiled_warm_start_takes_the_interpreted_solvers_steps(robot, step):
     assert fast.iterations == ref.iterations
     assert np.allclose(fast.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())
     assert np.allclose(fast.jacobian, ref.jacobian, rtol=0, atol=1e-6 * np.abs(ref.jacobian).max())  # Broyden: round-off grows
-    bad = -eq.shape_jacobian  # every full step goes uphill: refused at once
-    stuck = _broyden_shape(model, moved, F, eq.q_s, bad, 1.0, scale, 1e-10, 50)
-    assert not stuck.converged and stuck.iterations == 0 and np.array_equal(stuck.x, eq.q_s)
+    bad = -eq.shape_jacobian  # every full step goes uphill: refused at once, then the exact Jacobian there
+    refreshed = _broyden_shape(model, moved, F, eq.q_s, bad, 1.0, scale, 1e-10, 50)
+    assert refreshed.converged and refreshed.jacobian_evaluations == 1 and fast.jacobian_evaluations == 0
+    assert np.allclose(refreshed.x, ref.x, rtol=0, atol=1e-9 * np.abs(ref.x).max())

@@ -101,16 +101,19 @@ def warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -> Fit
 
     attempts = [] if A is None else [(A, CARRIED_ITERATIONS, CARRIED_RATIO)]
     attempts.append((None, TRACK_ITERATIONS, float("inf")))
+    x, f = q_s, F  # where the next attempt starts: the last accepted iterate of a stopped one (monotone so far)
     for start, iterations, ratio in attempts:
         if start is None:
-            start = A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)
-        fit = track_lm(model, q_b, q_s, F, start, tau_b, sigma, tol, iterations, max_time, ratio, COARSE_STEP)
+            start = model.jacobian(np.concatenate([q_b, x]), f, model.shape_cols)
+        fit = track_lm(model, q_b, x, f, start, tau_b, sigma, tol, iterations, max_time, ratio, COARSE_STEP)
         if fit.converged:
             final = finish(fit)
             if final is not None:
                 return replace(final, iterations=final.iterations + spent)
         else:
             spent += fit.iterations
+            x, f = fit.q_s, fit.tip_force
+    A = model.jacobian(np.concatenate([q_b, q_s]), F, model.shape_cols)  # the safeguarded solver starts exact
     fit = solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
     return replace(fit, iterations=fit.iterations + spent)
 

@@ -41,7 +41,7 @@ def solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -
     if A is not None:  # the warm start's full Broyden steps, compiled whole (statics.solve.broyden_kernel)
         q, F = np.concatenate([q_b, q_s]), np.array(F, dtype=float)
         fast, ev = broyden_kernel(model, q, F, A, P, reading_target("summed", tau_b, sigma), EI, model.gravity, 1.0,
-                                  tol, max_iter)
+                                  tol, max_iter, lambda q, F: jac(np.concatenate([q[nb:], F])))
         if fast.converged:
             return FitResult(q[nb:], F, fast.jacobian, True, float(np.linalg.norm(meas(ev.R[:nb]))), fast.iterations,
                              "converged", ev)

@@ -72,37 +72,53 @@ def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale
 
 
 def _broyden_shape(model: StaticModel, q_b, force, x0, jacobian, load_scale, scale, tol, max_iter) -> newton.NewtonResult:
-    """The inexact-Jacobian iterations of :func:`ctr_fmu.statics.newton.solve` on the shape rows
-    (full Broyden steps, each kept only if it decreases ``|R_s|`` sufficiently), compiled whole
-    (:func:`ctr_fmu._kernels.warm.broyden_square`). Converged, or stopped at its last accepted
-    point (``jacobian`` there is the updated approximation)."""
+    """The iterations of :func:`ctr_fmu.statics.newton.solve` on the shape rows while they are
+    full Broyden steps that decrease ``|R_s|`` sufficiently, from ``jacobian`` and then once from
+    the exact Jacobian, compiled whole (:func:`broyden_kernel`). Converged, or stopped at its last
+    accepted point (``jacobian`` there is the updated approximation)."""
     q = np.concatenate([q_b, np.asarray(x0, dtype=float)])
     F = load_scale * np.asarray(force, dtype=float)
-    no_rows = np.zeros((0, model.n_act))  # P of the shape rows alone: no force unknowns
+    nb = model.n_act
+    no_rows = np.zeros((0, nb))  # P of the shape rows alone: no force unknowns
+
+    def refresh(q, F):
+        return model.jacobian(q, force, model.shape_cols, load_scale)[nb:, :]
+
     r, ev = broyden_kernel(model, q, F, jacobian, no_rows, np.zeros(0), 1.0, load_scale * model.gravity, scale, tol,
-                           max_iter)
+                           max_iter, refresh)
     r.x = q[model.n_act:]
     if ev is not None:
         r.f = ev.R[model.n_act:].copy()
     return r
 
 
-def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity, scale, tol, max_iter):
+def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity, scale, tol, max_iter, refresh=None):
     """:func:`ctr_fmu._kernels.warm.broyden_square` from the approximate Jacobian ``jacobian``
-    (copied), ``q`` and ``F`` updated in place. Returns ``(NewtonResult, Evaluation at the
-    solution or None)``; the result's ``x`` and ``f`` are the caller's to fill."""
-    A = np.array(jacobian, dtype=float, order="C")  # updated in place: never the caller's array
-    lu, piv, info = _getrf(A)
-    if info != 0:
-        return newton.NewtonResult(None, None, A, False, np.inf, 0, 0, "singular Jacobian guess"), None
-    a = model.arrays
-    R, frames, traj, ws = model.buffers
-    status, it, norm, energy = broyden_square(q, F, P, t, row_scale, model.spatial, gravity, model.variant_energy,
-                                              a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale, tol, max_iter)
-    if status != CONVERGED:
-        return newton.NewtonResult(None, None, A, False, float(norm), int(it), 0, f"no convergence in {it} iterations"), None
-    ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())  # at (q, F): the last one evaluated
-    return newton.NewtonResult(None, None, A, True, float(norm), int(it), 0, "converged", ev), ev
+    (copied), ``q`` and ``F`` updated in place. Where it stops with iterations left, ``refresh(q,
+    F)`` (optional) gives the exact Jacobian at the last accepted point and the kernel goes on
+    from there once: what :func:`ctr_fmu.statics.newton.solve` does after a refused Broyden step,
+    while the exact Jacobian's full steps are accepted (its line search would take them first).
+    Returns ``(NewtonResult, Evaluation at the solution or None)``; the result's ``x`` and ``f``
+    are the caller's to fill."""
+    total, exact = 0, 0
+    while True:
+        A = np.array(jacobian, dtype=float, order="C")  # updated in place: never the caller's array
+        lu, piv, info = _getrf(A)
+        if info != 0:
+            return newton.NewtonResult(None, None, A, False, np.inf, total, exact, "singular Jacobian"), None
+        a = model.arrays
+        R, frames, traj, ws = model.buffers
+        status, it, norm, energy = broyden_square(q, F, P, t, row_scale, model.spatial, gravity, model.variant_energy,
+                                                  a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale, tol,
+                                                  max_iter - total)
+        total += it
+        if status == CONVERGED:
+            ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())  # at (q, F): the last evaluated
+            return newton.NewtonResult(None, None, A, True, float(norm), total, exact, "converged", ev), ev
+        if refresh is None or exact or total >= max_iter:
+            return newton.NewtonResult(None, None, A, False, float(norm), total, exact,
+                                       f"no convergence in {total} iterations"), None
+        jacobian, exact = refresh(q, F), 1
 
 
 def equilibrium_from(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:
