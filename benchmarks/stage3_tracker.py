@@ -51,6 +51,10 @@ def main(argv=None) -> int:
               f"max {w.max():.3f}  p99/median {np.percentile(w, 99) / np.median(w):.2f}")
         print(f"  thread CPU ms: median {np.median(c):.3f}  p99 {np.percentile(c, 99):.3f}  "
               f"p99/median {np.percentile(c, 99) / np.median(c):.2f}")
+        slow = np.argsort(w)[::-1][:3]
+        print("  slowest steps (index: wall ms, iterations): "
+              + ", ".join(f"{i}: {w[i]:.2f}, {a[i, 2]:.0f}" for i in slow)
+              + f"; without the first step: p99/median {np.percentile(w[1:], 99) / np.median(w[1:]):.2f}")
     print(f"run wall time {wall:.1f} s")
     return 0
 
