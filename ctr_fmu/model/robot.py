@@ -335,31 +335,31 @@ def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
     if not isinstance(robot, Robot):
         raise InvalidInputError("robot", type(robot).__name__, "a ctr_fmu.Robot (e.g. from ctr_fmu.load_robot)")
     n = len(robot.tubes)
-    names = q_b_names(n)
-    expected = f"an array of {2 * n} values [" + ", ".join(
-        f"{v} {'m' if v[0] == 'D' else 'rad'}" for v in names) + "]"
+
+    def expected():  # the messages are built only for an error: this check runs in every real-time step
+        return f"an array of {2 * n} values [" + ", ".join(f"{v} {'m' if v[0] == 'D' else 'rad'}" for v in q_b_names(n)) + "]"
+
     try:
         q = np.asarray(q_b, dtype=float)
     except (TypeError, ValueError):
-        raise InvalidInputError(name, q_b, expected) from None
+        raise InvalidInputError(name, q_b, expected()) from None
     if q.shape != (2 * n,):
-        raise InvalidInputError(name, np.shape(q_b), expected)
-    for k in range(2 * n):
-        if not np.isfinite(q[k]):
-            raise InvalidInputError(f"{name}[{k}] ({names[k]})", q[k], "finite (not NaN or infinite)")
+        raise InvalidInputError(name, np.shape(q_b), expected())
+    if not np.isfinite(q).all():
+        k = int(np.flatnonzero(~np.isfinite(q))[0])
+        raise InvalidInputError(f"{name}[{k}] ({q_b_names(n)[k]})", q[k], "finite (not NaN or infinite)")
     L = [t.length for t in robot.tubes]
-    sections = section_names(n)
     if not (MIN_GUIDE_SECTION <= q[0] < L[0]):
         raise InvalidInputError(f"{name}[0] (D1)", q[0],
                                 f"in [{MIN_GUIDE_SECTION:g}, {L[0]:g}) m: tube 1 cannot be retracted past its length, "
-                                f"and a guide section {sections[n - 1]} of zero length would leave its torsion "
+                                f"and a guide section {section_names(n)[n - 1]} of zero length would leave its torsion "
                                 "undetermined")
     for j in range(1, n):
         D0, D = q[j - 1], q[j]
         if D < D0 + MIN_GUIDE_SECTION:
             raise InvalidInputError(f"{name}[{j}] (D{j + 1})", D,
                                     f">= D{j} + {MIN_GUIDE_SECTION:g} = {D0 + MIN_GUIDE_SECTION:g} m: tube {j + 1}'s "
-                                    f"base lies behind tube {j}'s, and a guide section {sections[n - 1 - j]} of zero "
+                                    f"base lies behind tube {j}'s, and a guide section {section_names(n)[n - 1 - j]} of zero "
                                     "length would leave its torsion undetermined")
         if not (L[j] - D > L[j - 1] - D0):
             raise InvalidInputError(f"{name}[{j}] (D{j + 1})", D,
