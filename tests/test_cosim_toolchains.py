@@ -54,15 +54,16 @@ print(json.dumps(out))
 """
 
 
-# pythonfmu3 0.3.4's FMUs abort at the interpreter's teardown in a few percent of the processes that
-# ran one ("corrupted double-linked list", after every result is out; docs/cosim.md "Limits"): the
-# FMI 3 runs below leave without the teardown, the FMI 2 runs (whose exit is clean) with it
+# A process that ran the units now and then aborts at the interpreter's teardown ("corrupted
+# double-linked list", after every result is out; docs/cosim.md "Limits"): pythonfmu3 0.3.4's FMI 3
+# units in a few percent of processes, the FMI 2 units once in session 5. The scripts leave without
+# the teardown, which is not what these tests check
 _HARD_EXIT = "\nsys.stdout.flush()\nimport os\nos._exit(0)\n"
 
 
-def _run_fmus(python, fmu_dir, robot, hard_exit: bool = False) -> dict:
+def _run_fmus(python, fmu_dir, robot) -> dict:
     tau_b = ctr_fmu.forward(robot, Q_B, FORCE, frame="spatial").tau_b.tolist()
-    script = _RUN_FMUS + (_HARD_EXIT if hard_exit else "")
+    script = _RUN_FMUS + _HARD_EXIT
     done = subprocess.run([str(python), "-c", script, str(fmu_dir), json.dumps([Q_B, FORCE, tau_b]),
                            json.dumps(FMU_FILES)], capture_output=True, text=True, timeout=900,
                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, cwd=fmu_dir)

@@ -292,7 +292,7 @@ def test_the_fmi3_fmus_ship_the_same_compiled_copy_and_pythonfmu3(fmu3_dir, fmu_
 
 
 def test_fmi3_fmus_never_import_the_hosts_ctr_fmu(fmu3_dir, robot):
-    seen = _run_fmus(sys.executable, fmu3_dir, robot, hard_exit=True)
+    seen = _run_fmus(sys.executable, fmu3_dir, robot)
     assert seen["ctr_fmu_findable"]
     _check_runs(seen)
     assert "ctr_fmu" not in seen["modules"] and len(seen["modules"]) == 1
@@ -300,7 +300,7 @@ def test_fmi3_fmus_never_import_the_hosts_ctr_fmu(fmu3_dir, robot):
 
 
 def test_fmi3_fmus_run_in_a_fresh_venv_without_ctr_fmu(fmu3_dir, bare_python, robot):
-    seen = _run_fmus(bare_python, fmu3_dir, robot, hard_exit=True)
+    seen = _run_fmus(bare_python, fmu3_dir, robot)
     assert not seen["ctr_fmu_findable"]
     _check_runs(seen)
 
