@@ -1,12 +1,13 @@
 """The real-time figures of the estimator and the solvers (docs/benchmarks.md, "Real time"):
-``OMP_NUM_THREADS=1 python -m ctr_fmu.validation.realtime [--orders 1 3] [--steps 200] [--json]``.
+``OMP_NUM_THREADS=1 python -m ctr_fmu.validation.realtime [--orders 1 3] [--steps 200] [--noise-n N] [--json]``.
 
 At each basis order, on the Table I robot:
 
 * the tracker: an ``EstimatorTracker(method="lm", frame="spatial")`` follows a smooth trajectory
   from ``q_b = [40 mm, 80 mm, 0, 0]`` under ``F = [0.2, 0.3, -0.2] N`` (spatial), each step
   +0.1 mm in D1, +0.05 mm in D2, +0.1 deg in a1, -0.1 deg in a2 and +1 % of the force, the readings
-  from :func:`~ctr_fmu.statics.forward.forward` at each step: median, p90, p99 and max step time,
+  from :func:`~ctr_fmu.statics.forward.forward` at each step (``--noise-n``: plus seeded Gaussian
+  noise, and the tracker's ``reading_std`` to match): median, p90, p99 and max step time,
   and the worst force error; also the median and p99 of the step's thread CPU time
   (``time.thread_time``), which leaves out the preemptions of a shared machine;
 * ``estimate(guess=previous)`` after a 1 mm step of D1; a warm forward solve after the same step;
@@ -28,6 +29,7 @@ import numpy as np
 
 from ..errors import SolveFailure
 from ..estimation import EstimatorTracker, estimate
+from ..estimation.readings import LEVER_ARM, reading_std
 from ..model.description import load_robot
 from ..model.shipped import shipped_models
 from ..statics.forward import forward
@@ -56,14 +58,18 @@ def tracker_trajectory(robot, steps: int):
     return out
 
 
-def _tracker_figures(robot, steps: int) -> dict:
+def _tracker_figures(robot, steps: int, noise_n: float = 0.0) -> dict:
     path = tracker_trajectory(robot, steps)
-    q0, _, eq0 = path[0]
-    tracker = EstimatorTracker(robot, method="lm", frame="spatial", initial=estimate(robot, q0, eq0.tau_b, frame="spatial"))
+    sigma = reading_std(noise_n, LEVER_ARM, robot.n_tubes) if noise_n > 0 else None
+    rng = np.random.default_rng(0)
+    readings = [eq.tau_b + (0.0 if sigma is None else rng.normal(size=sigma.size) * sigma) for _, _, eq in path]
+    q0 = path[0][0]
+    tracker = EstimatorTracker(robot, method="lm", frame="spatial", reading_std=sigma,
+                               initial=estimate(robot, q0, readings[0], frame="spatial", reading_std=sigma))
     times, cpu, errors, failed = [], [], [], 0
-    for q_b, F, eq in path[1:]:
+    for (q_b, F, _), tau_b in zip(path[1:], readings[1:]):
         t0, c0 = time.perf_counter(), time.thread_time()
-        est = tracker.step(q_b, eq.tau_b)
+        est = tracker.step(q_b, tau_b)
         cpu.append(time.thread_time() - c0)
         times.append(time.perf_counter() - t0)
         failed += not est.converged
@@ -75,8 +81,10 @@ def _tracker_figures(robot, steps: int) -> dict:
             "tracker_steps": len(times), "tracker_failed_steps": failed, "tracker_worst_force_error_N": max(errors)}
 
 
-def order_figures(robot, repeats: int, steps: int) -> dict:
-    """Every figure of the module docstring for ``robot`` (its discretisation as given)."""
+def order_figures(robot, repeats: int, steps: int, noise_n: float = 0.0) -> dict:
+    """Every figure of the module docstring for ``robot`` (its discretisation as given); the tracker
+    with Gaussian reading noise of ``noise_n`` N (and ``noise_n`` times the 10 mm lever arm in N m,
+    seeded, ``reading_std`` set to match) where ``noise_n > 0``."""
     from ctr_fmu_reference import cosserat
 
     F = START_FORCE_N
@@ -100,7 +108,7 @@ def order_figures(robot, repeats: int, steps: int) -> dict:
         "cosserat_warm_solve_after_1mm_ms": 1e3 * median_time(
             lambda: cosserat.equilibrium(robot, moved, F, frame="spatial", rtol=1e-8, guess=cos_eq), max(3, repeats // 5)),
     }
-    return figures | _tracker_figures(robot, steps)
+    return figures | _tracker_figures(robot, steps, noise_n)
 
 
 def main(argv=None) -> int:
@@ -108,10 +116,15 @@ def main(argv=None) -> int:
     parser.add_argument("--orders", type=int, nargs="+", default=[1, 3], help="basis orders (default: 1 3)")
     parser.add_argument("--repeats", type=int, default=30, help="runs per timed figure (default: 30)")
     parser.add_argument("--steps", type=int, default=200, help="tracker trajectory steps (default: 200)")
+    parser.add_argument("--noise-n", type=float, default=0.0,
+                        help="tracker readings' noise, N on forces (x 10 mm on torques); default 0: exact readings")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON")
     args = parser.parse_args(argv)
+    if not args.noise_n >= 0:
+        parser.error(f"--noise-n must be >= 0 N, got {args.noise_n}")
     base = load_robot(shipped_models() / "table1.toml")
-    rows = [order_figures(base.with_discretisation(basis_order=k), args.repeats, args.steps) for k in args.orders]
+    rows = [order_figures(base.with_discretisation(basis_order=k), args.repeats, args.steps, args.noise_n)
+            for k in args.orders]
     if args.json:
         print(json.dumps({"omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "orders": rows}, indent=2))
         return 0
