@@ -65,7 +65,9 @@ def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp,
     f = np.empty(m)
     f_n = np.empty(m)
     step = np.empty(m)
+    y = np.empty(m)
     work = np.empty(m)
+    no_force, no_force_rows = np.empty(0), np.empty((m, 0))  # broyden_update without a force part
     q_n = q.copy()
     F_n = F.copy()
     E = evaluate(q, F, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
@@ -89,18 +91,8 @@ def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp,
         norm_n = _norm(f_n) / scale
         if not (np.isfinite(norm_n) and norm_n < (1.0 - SUFFICIENT_DECREASE) * norm):
             return STOPPED, it, norm, E
-        ss = 0.0
-        for i in range(m):
-            work[i] = f_n[i] - f[i]  # y = f_new - f
-            ss += step[i] * step[i]
-        for i in range(m):  # A += (y - A s) s^T / s^T s
-            r = work[i]
-            for p in range(m):
-                r -= A[i, p] * step[p]
-            r /= ss
-            for p in range(m):
-                A[i, p] += r * step[p]
-        pushed = push_inverse_update(lu, piv, S, Z, it, step, work.copy(), work)
+        broyden_update(A, step, no_force, f, f_n, no_force_rows, no_force_rows, y)  # y = f_new - f
+        pushed = push_inverse_update(lu, piv, S, Z, it, step, y, work)
         q[nb:] = q_n[nb:]
         F[:] = F_n
         f[:] = f_n

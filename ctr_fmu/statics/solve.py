@@ -101,13 +101,13 @@ def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity,
     Returns ``(NewtonResult, Evaluation at the solution or None)``; the result's ``x`` and ``f``
     are the caller's to fill."""
     total, exact = 0, 0
+    a = model.arrays
+    R, frames, traj, ws = model.buffers
     while True:
         A = np.array(jacobian, dtype=float, order="C")  # updated in place: never the caller's array
         lu, piv, info = _getrf(A)
         if info != 0:
             return newton.NewtonResult(None, None, A, False, np.inf, total, exact, "singular Jacobian"), None
-        a = model.arrays
-        R, frames, traj, ws = model.buffers
         status, it, norm, energy = broyden_square(q, F, P, t, row_scale, model.spatial, gravity, model.variant_energy,
                                                   a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale, tol,
                                                   max_iter - total)
