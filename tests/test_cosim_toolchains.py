@@ -8,6 +8,7 @@ import re
 import subprocess
 import sys
 import zipfile
+from pathlib import Path
 from xml.etree import ElementTree
 
 import numpy as np
@@ -50,21 +51,15 @@ for unit, name in json.loads(sys.argv[3]).items():
     out["units"][unit] = {"wall_s": wall, "cache_files": len(cache), "cache_written": written,
                           "rows": {n: res[n].tolist() for n in res.dtype.names}}
 out["modules"] = sorted({m.split(".")[0] for m in sys.modules if m.startswith("ctr_fmu")})
+guards = [m for name, m in sys.modules.items() if name.endswith(".cosim.library_exit")]
+out["guarded"] = [Path(p).name for g in guards for p in g.guard_library_exit(unzipped / "resources")]
 print(json.dumps(out))
 """
 
 
-# A process that ran the units now and then aborts at the interpreter's teardown ("corrupted
-# double-linked list", after every result is out; docs/cosim.md "Limits"): pythonfmu3 0.3.4's FMI 3
-# units in a few percent of processes, the FMI 2 units once in session 5. The scripts leave without
-# the teardown, which is not what these tests check
-_HARD_EXIT = "\nsys.stdout.flush()\nimport os\nos._exit(0)\n"
-
-
 def _run_fmus(python, fmu_dir, robot) -> dict:
     tau_b = ctr_fmu.forward(robot, Q_B, FORCE, frame="spatial").tau_b.tolist()
-    script = _RUN_FMUS + _HARD_EXIT
-    done = subprocess.run([str(python), "-c", script, str(fmu_dir), json.dumps([Q_B, FORCE, tau_b]),
+    done = subprocess.run([str(python), "-c", _RUN_FMUS, str(fmu_dir), json.dumps([Q_B, FORCE, tau_b]),
                            json.dumps(FMU_FILES)], capture_output=True, text=True, timeout=900,
                           env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, cwd=fmu_dir)
     assert done.returncode == 0, done.stderr[-3000:]
@@ -72,7 +67,9 @@ def _run_fmus(python, fmu_dir, robot) -> dict:
 
 
 def _check_runs(seen: dict) -> None:
-    """Every unit converged on its shipped cache (nothing recompiled), the estimator recovered FORCE."""
+    """Every unit converged on its shipped cache (nothing recompiled), the estimator recovered FORCE;
+    the exit guard holds the binary of every unit (the process exited with 0: _run_fmus)."""
+    assert sorted(seen["guarded"]) == sorted(f"{Path(name).stem}.so" for name in FMU_FILES.values())
     for unit, run in seen["units"].items():
         assert run["cache_written"] == 0 and run["cache_files"] > 0, unit  # every FMU ships the copy's cache
         if unit != "environment":
@@ -257,13 +254,11 @@ def test_libcosim_runs_the_ssp_file_equal_to_the_master_with_jacobi(ssp_file, fm
 
 @needs_libcosim
 def test_libcosim_runs_exit_cleanly(ssp_file):
-    """Five runs in fresh processes that free the execution before the interpreter's exit, as
-    ``run_libcosim`` does (the cycle collected at the end of the script): each exits with 0. The worst
-    case, the execution left to the interpreter's teardown, still aborts now and then (its cause was
-    not isolated; docs/toolchains.md "Exit codes under libcosim"): benchmarks/libcosim_exit.py
-    measures it."""
-    script = EXIT_CHECK + "import gc\ngc.collect()\n"
+    """Five runs in fresh processes that leave the execution to the interpreter's exit, the order that
+    aborted now and then before the exit guard (:mod:`ctr_fmu.cosim.library_exit`; docs/toolchains.md
+    "Exit codes under libcosim"): each exits with 0 and nothing on stderr.
+    benchmarks/libcosim_exit.py runs a hundred."""
     for _ in range(5):
-        done = subprocess.run([sys.executable, "-c", script, str(ssp_file), "5"], capture_output=True, text=True,
+        done = subprocess.run([sys.executable, "-c", EXIT_CHECK, str(ssp_file), "5"], capture_output=True, text=True,
                               timeout=600)
-        assert done.returncode == 0, done.stderr[-3000:]
+        assert done.returncode == 0 and "corrupted" not in done.stderr, done.stderr[-3000:]

@@ -315,9 +315,6 @@ for path in sys.argv[1:]:
     res = simulate_fmu(path, stop_time=0.02, output_interval=0.01, start_values={"frame": "spatial", "tip_force_z_N": 0.05})
     tips.append([float(res[f"tip_{c}_m"][-1]) for c in "xyz"] + [bool(res["converged"].all())])
 print(json.dumps(tips))
-sys.stdout.flush()
-import os
-os._exit(0)  # pythonfmu3's teardown abort (docs/cosim.md "Limits"; tests/test_cosim_toolchains.py _HARD_EXIT)
 """
 
 

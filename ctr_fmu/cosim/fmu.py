@@ -28,6 +28,7 @@ from pythonfmu.variables import Boolean, Integer, Real, String
 from .. import __version__
 from .components import UNIT_DESCRIPTIONS, WARNING, fmu_unit
 from .fmubuild import MODELS, RUNTIME_REQUIREMENTS, build_fmu, build_staged, package_name, warm_up
+from .library_exit import guard_library_exit
 from .variables import BASE_UNITS
 
 __all__ = ["ContactRobotSlave", "EnvironmentSlave", "EstimatorSlave", "MODELS", "RUNTIME_REQUIREMENTS", "RobotSlave",
@@ -71,6 +72,8 @@ class UnitSlave(Fmi2Slave):
         if script is not None:
             _give_back_reference(vars(script))
         super().__init__(**kwargs)
+        if self.resources is not None:  # None: pythonfmu's build-time instance
+            guard_library_exit(self.resources)
         self.unit = self.make_unit()
         for vr, var in enumerate(self.unit.table):
             scalar = _SCALARS[var.type](var.name, causality=_CAUSALITY[var.causality],

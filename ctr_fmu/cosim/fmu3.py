@@ -44,6 +44,7 @@ from pythonfmu3 import Unit as Fmi3Unit
 
 from .. import __version__
 from .components import ERROR, UNIT_DESCRIPTIONS, WARNING, fmu_unit
+from .library_exit import guard_library_exit
 from .variables import BASE_UNITS, VariableTable, shape_names
 
 __all__ = ["ContactRobotSlave", "EnvironmentSlave", "EstimatorSlave", "RobotSlave", "SHAPE_ARRAY", "TIME",
@@ -88,6 +89,8 @@ class UnitSlave(Fmi3Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        if self.resources is not None:  # None: pythonfmu3's build-time instance
+            guard_library_exit(self.resources)
         # pythonfmu3 sets these in its __init__ (class attributes would be shadowed)
         self.author, self.version, self.description = "ctr-fmu", __version__, UNIT_DESCRIPTIONS[self.kind]
         self.default_experiment = DefaultExperiment(start_time=0.0, stop_time=1.0, step_size=0.01)

@@ -10,7 +10,8 @@ unit after each step through a last-value observer.
 Teardown order: libcosim frees the FMU instances (pythonfmu calls back into this interpreter to
 release the Python slaves) when the execution is destroyed, in libcosimpy's ``__del__``. An execution
 left to the interpreter's exit (in a reference cycle, say) is destroyed during the interpreter's
-teardown, which aborted now and then with "corrupted double-linked list" (docs/toolchains.md);
+teardown. That order aborted now and then with "corrupted double-linked list" until the exit guard
+of :mod:`ctr_fmu.cosim.library_exit` (docs/toolchains.md "Exit codes under libcosim"); even so,
 :func:`run_libcosim` destroys the observer, the manipulator and the execution before it returns.
 :data:`EXIT_CHECK` is a script that leaves them to the exit, run by the tests and by
 ``benchmarks/libcosim_exit.py``.
