@@ -5,6 +5,7 @@ field and the range it must lie in, so that a caller (or a co-simulation log) ca
 was wrong.
 """
 
+import math
 import operator
 
 import numpy as np
@@ -46,7 +47,7 @@ def check_finite(field: str, value: float) -> float:
         v = float(value)
     except (TypeError, ValueError):
         raise InvalidInputError(field, value, "a real number") from None
-    if v != v or v in (float("inf"), float("-inf")):
+    if not math.isfinite(v):
         raise InvalidInputError(field, value, "finite (not NaN or infinite)")
     return v
 
@@ -75,7 +76,7 @@ def check_vector(name: str, value, size: int) -> np.ndarray:
         raise InvalidInputError(name, value, f"{size} real numbers") from None
     if v.shape != (size,):
         raise InvalidInputError(name, np.shape(value), f"shape ({size},)")
-    bad = np.flatnonzero(~np.isfinite(v))
-    if bad.size:
-        raise InvalidInputError(f"{name}[{bad[0]}]", v[bad[0]], "finite (not NaN or infinite)")
+    if not all(map(math.isfinite, v.tolist())):
+        k = int(np.flatnonzero(~np.isfinite(v))[0])
+        raise InvalidInputError(f"{name}[{k}]", v[k], "finite (not NaN or infinite)")
     return v

@@ -8,6 +8,7 @@ discretisations (monomial or Legendre basis, order 1..6, default grid), base kin
 are drawn from the same ranges as the campaign's (:mod:`ctr_fmu.validation.campaign`).
 """
 
+import dataclasses
 import time
 
 import numpy as np
@@ -68,9 +69,27 @@ def _planar_robot():
     return ctr_fmu.Robot(tubes=(outer, inner))
 
 
+def _rotated_precurved_robot():
+    """Found by this test: a strongly precurved outer tube over a straight inner one, both bases
+    rotated by 1 rad, under 1 N (local z). The readings are explained exactly by an unstable
+    equilibrium under 4.7 N and by a stable one under 15.9 N: the estimate used to return the
+    first and call it unique."""
+    pc = ctr_fmu.Precurvature
+    outer = ctr_fmu.Tube("outer", 0.28125, 0.001080984161284616, 0.0013474418337711068, 40e9, 40e9 / 2.6, 6450.0,
+                         pc((9.0, 35.0), 0.08437499999999999, 0.0))
+    inner = ctr_fmu.Tube("inner", 0.390625, 0.0, 0.0010135812716071412, 40e9, 40e9 / 2.6, 6450.0, pc((0.0, 0.0), 0.0, 0.0))
+    return ctr_fmu.Robot(tubes=(outer, inner), discretisation=ctr_fmu.Discretisation(basis="monomial",
+                                                                                     basis_order=(1, 1, 1, 1),
+                                                                                     steps=(4, 6, 24, 12)))
+
+
+ROTATED = (_rotated_precurved_robot(), np.array([0.03125, 0.0625, 1.0, 1.0]), np.array([0.0, 0.0, 1.0]), "local")
+
+
 @SETTINGS
 @given(states())
 @example(state=(_planar_robot(), np.array([0.01, 0.015, 0.0, 0.0]), np.array([-0.6382011151096858, 0.0, 0.0]), "spatial"))
+@example(state=ROTATED)
 def test_estimation_round_trip_or_honest_failure(state):
     robot, q_b, force, frame = state
     eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
@@ -91,3 +110,29 @@ def test_inverse_kinematics_reaches_a_reachable_target_or_says_it_did_not(case):
     sol = ctr_fmu.inverse_kinematics(robot, target.tip_position, force, guess=q_b, frame=frame, max_time=30.0)
     assert time.perf_counter() - t0 < 120.0
     _assert_ok(audit_inverse(sol, target.tip_position, force))
+
+
+def test_an_unstable_equilibrium_that_explains_the_readings_is_not_the_estimate():
+    """The ROTATED case: a start of the cold estimate along the readings' weakest force direction
+    converges to an unstable equilibrium (one eigenvalue of dR_s/dq_s with a negative real part)
+    under 4.7 N that reproduces the readings; the estimate is the true force instead, and the
+    stable 15.9 N solution is reported as an alternative."""
+    from ctr_fmu.estimation.estimator import initial_state
+    from ctr_fmu.estimation.multistart import MULTISTART_FORCES, solve_from, statically_stable
+    from ctr_fmu.estimation.readings import DEFAULT_READING_STD, sensitivity
+    from ctr_fmu.statics.solve import TOL, static_model
+
+    robot, q_b, force, frame = ROTATED
+    eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
+    model = static_model(robot, frame, "energy", None)
+    q_s0 = initial_state(robot, q_b, None, model, "lm")[0]
+    weakest = np.linalg.svd(sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", DEFAULT_READING_STD))[2][-1]
+    fits = [solve_from(model, q_b, q_s0, c * weakest, eq.tau_b, DEFAULT_READING_STD, TOL, 40, 30.0)
+            for c in MULTISTART_FORCES]
+    wrong = [f for f in fits if f is not None and f.converged and f.misfit < 1e-6 and np.linalg.norm(f.tip_force - force) > 3.0]
+    assert wrong and not any(statically_stable(model, q_b, f) for f in wrong)
+    true_fit = dataclasses.replace(wrong[0], q_s=eq.q_s, tip_force=force)
+    assert statically_stable(model, q_b, true_fit)
+    est = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame)
+    assert est.converged and np.abs(est.tip_force - force).max() < 1e-6
+    assert not est.unique and len(est.alternatives) == 1 and np.linalg.norm(est.alternatives[0]) > 10.0

@@ -24,7 +24,12 @@ so that
     dQ = sum_k [ (T_k G_k)^T d mu_k + G_k^T (d(T^T mu_k)/dOm) G_k + d^2(Om_k . nu_k)/dq^2 ]
          + sum_p [dI_p/dq (x) d(e1.Lambda(I_p)) + e1.Lambda(I_p) d^2 I_p/dq^2] + (same at the orifice),
 
-with ``nu_k = T_k^T mu_k``. The second derivative of the Zanna-Magnus increment
+with ``nu_k = T_k^T mu_k``. Inside a section both sweeps work in split form: ``J_k = Phi_k J_0 +
+Lam_k`` (``Phi_k`` the 6 x 6 transport of the section's first node Jacobian, ``Lam_k`` the section's
+own steps on its local columns) and ``d Lambda^s_k = d Lambda^s_N + S_k J_0 + sigma_k`` (the node
+loads inside the section), so that a step's ``(T_k G_k)^T d mu_k`` is a factor (nl x 6) on ``J_0``,
+one on ``d Lambda^s_N`` and a local block: the factors are summed over the section's steps and
+applied to the nq columns once per section (:func:`_section_wrench_tangents`). The second derivative of the Zanna-Magnus increment
 ``Om = (h/2)(xa + xb) + (sqrt3 h^2/12) ad_xa xb`` (h and the Gauss points move with D) is local
 to the step: its (D, D), (D, block) and (block, block) entries are written out in
 :func:`_increment_hessian`. Every formula is the derivative of the discrete model, exact to
@@ -82,7 +87,8 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
     return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_MAX)), np.zeros((N_ROWS, nq)),
             np.zeros((N_GRAD, NL_ELASTIC)), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
             np.zeros((3, NL_MAX, NL_MAX)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
-            np.zeros((2, MAX_TUBES)))
+            np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_MAX)),
+            np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_MAX)))
 
 
 @njit(inline="always")
@@ -128,9 +134,13 @@ def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
 
 
 @njit
-def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ):
-    """Node Jacobians ``Jn[f0 + 1 .. f0 + N]`` of exterior section s from ``Jn[f0]`` by the grid
-    recursion; stores each step's ``G_k`` and ``T(Om_k) G_k`` (local columns) in ``Gs``/``TGs``."""
+def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis, lams):
+    """The grid recursion of exterior section s in the split form ``J_k = Phi_k J_0 + Lam_k``
+    (docs/model.md §4.3): ``Phi_{k+1} = Ad_k Phi_k`` (6 x 6, ``Phi_0 = I``) carries the section's
+    first node Jacobian ``J_0 = Jn[f0]``, ``Lam_{k+1} = Ad_k (Lam_k + T_k G_k)`` (``Lam_0 = 0``) the
+    section's own steps on its local columns, ``Ad_k = Ad_{exp(-Om_k)}``. Stores them per node in
+    ``phis``/``lams``, each step's ``G_k`` and ``T(Om_k) G_k`` (local columns) in ``Gs``/``TGs``, and
+    the full Jacobian of the section's last node in ``Jn[f0 + N]``."""
     n = ip[IP_NT]
     p = s - n
     off = ip[IP_OFF + ip[IP_SB0 + s]]
@@ -142,6 +152,13 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ):
     h = (xb - xa) / N
     Y = YZ[0]
     Z = YZ[1]
+    P0 = phis[f0]
+    L0 = lams[f0]
+    for r in range(6):
+        for c in range(6):
+            P0[r, c] = 1.0 if r == c else 0.0
+        for l in range(nl):
+            L0[r, l] = 0.0
     for k in range(N):
         row = traj[s0 + k]
         G = Gs[s0 + k]
@@ -158,19 +175,28 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ):
             for r in range(6):
                 for l in range(nl):
                     Y[r, l] = coef * G[r, l] + Z[r, l]
+        Lk = lams[f0 + k]
         for r in range(6):
             for l in range(nl):
                 TG[r, l] = Y[r, l]
+                Y[r, l] += Lk[r, l]
         Rs = row[TR_R:TR_R + 9]
         pp = row[TR_P:TR_P + 3]
-        _ad_inverse_exp_rows(Rs, pp, Jn[f0 + k], Jn[f0 + k + 1], nq)
-        _ad_inverse_exp_rows(Rs, pp, TG, Y, nl)
-        J1 = Jn[f0 + k + 1]
-        for r in range(6):
-            for j in range(n):
-                J1[r, j] += Y[r, j]
-            for t in range(3 * m):
-                J1[r, off + t] += Y[r, n + t]
+        _ad_inverse_exp_rows(Rs, pp, phis[f0 + k], phis[f0 + k + 1], 6)
+        _ad_inverse_exp_rows(Rs, pp, Y, lams[f0 + k + 1], nl)
+    # J_N = Phi_N J_0 + Lam_N
+    PN = phis[f0 + N]
+    LN = lams[f0 + N]
+    J0 = Jn[f0]
+    JN = Jn[f0 + N]
+    for r in range(6):
+        for j in range(nq):
+            acc = 0.0
+            for c in range(6):
+                acc += PN[r, c] * J0[c, j]
+            JN[r, j] = acc
+        for l in range(nl):
+            JN[r, _glob(l, off, n)] += LN[r, l]
 
 
 @njit(inline="always")
@@ -216,35 +242,20 @@ def _body_wrench(g, Ls, out):
 
 
 @njit
-def _wrench_tangent(g, J, mu, dLs, dmu, rows_only):
-    """``dmu = ad^T_{J dq} mu + Ad_g^T dLs`` (6 x nq; only row 0 if ``rows_only``), with
+def _wrench_tangent_axial(g, J, mu, dLs, dmu):
+    """Row 0 of ``dmu = ad^T_{J dq} mu + Ad_g^T dLs`` (the axial moment's derivative, 1 x nq), with
     ``ad_x^T mu = [mu_w x k + mu_v x v; mu_v x k]`` for ``x = [k; v]``."""
     nq = J.shape[1]
-    R00, R01, R02, R10, R11, R12, R20, R21, R22 = (g[0, 0], g[0, 1], g[0, 2], g[1, 0], g[1, 1], g[1, 2],
-                                                   g[2, 0], g[2, 1], g[2, 2])
+    R00, R10, R20 = g[0, 0], g[1, 0], g[2, 0]
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
-    w0, w1, w2, u0, u1, u2 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
-    if rows_only:
-        for j in range(nq):
-            f0, f1, f2 = dLs[3, j], dLs[4, j], dLs[5, j]
-            m0 = dLs[0, j] - (r1 * f2 - r2 * f1)
-            m1 = dLs[1, j] - (r2 * f0 - r0 * f2)
-            m2 = dLs[2, j] - (r0 * f1 - r1 * f0)
-            dmu[0, j] = (R00 * m0 + R10 * m1 + R20 * m2 + w1 * J[2, j] - w2 * J[1, j]
-                         + u1 * J[5, j] - u2 * J[4, j])
-        return
+    w1, w2, u1, u2 = mu[1], mu[2], mu[4], mu[5]
     for j in range(nq):
-        k0, k1, k2, v0, v1, v2 = J[0, j], J[1, j], J[2, j], J[3, j], J[4, j], J[5, j]
         f0, f1, f2 = dLs[3, j], dLs[4, j], dLs[5, j]
         m0 = dLs[0, j] - (r1 * f2 - r2 * f1)
         m1 = dLs[1, j] - (r2 * f0 - r0 * f2)
         m2 = dLs[2, j] - (r0 * f1 - r1 * f0)
-        dmu[0, j] = R00 * m0 + R10 * m1 + R20 * m2 + w1 * k2 - w2 * k1 + u1 * v2 - u2 * v1
-        dmu[1, j] = R01 * m0 + R11 * m1 + R21 * m2 + w2 * k0 - w0 * k2 + u2 * v0 - u0 * v2
-        dmu[2, j] = R02 * m0 + R12 * m1 + R22 * m2 + w0 * k1 - w1 * k0 + u0 * v1 - u1 * v0
-        dmu[3, j] = R00 * f0 + R10 * f1 + R20 * f2 + u1 * k2 - u2 * k1
-        dmu[4, j] = R01 * f0 + R11 * f1 + R21 * f2 + u2 * k0 - u0 * k2
-        dmu[5, j] = R02 * f0 + R12 * f1 + R22 * f2 + u0 * k1 - u1 * k0
+        dmu[0, j] = (R00 * m0 + R10 * m1 + R20 * m2 + w1 * J[2, j] - w2 * J[1, j]
+                     + u1 * J[5, j] - u2 * J[4, j])
 
 
 @njit
@@ -465,12 +476,102 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
             H[l, j] = val
 
 
+@njit(inline="always")
+def _step_wrench_rows(TG, mu, g, nl, A, B):
+    """The rows of a step's term ``(T G)^T dmu``, ``dmu = C(mu) J + Ad_g^T dLs``, as two (nl x 6)
+    factors: ``A = (T G)^T C(mu)`` (``C(mu) x = ad_x^T mu``) acting on the node Jacobian, and
+    ``B = (T G)^T Ad_g^T`` acting on the spatial wrench's derivative ``dLs``."""
+    w0, w1, w2, u0, u1, u2 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
+    r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+    for l in range(nl):
+        t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
+        # C^T t = [t_w x mu_w + t_v x mu_v; t_w x mu_v]
+        A[l, 0] = t1 * w2 - t2 * w1 + t4 * u2 - t5 * u1
+        A[l, 1] = t2 * w0 - t0 * w2 + t5 * u0 - t3 * u2
+        A[l, 2] = t0 * w1 - t1 * w0 + t3 * u1 - t4 * u0
+        A[l, 3] = t1 * u2 - t2 * u1
+        A[l, 4] = t2 * u0 - t0 * u2
+        A[l, 5] = t0 * u1 - t1 * u0
+        # (Ad_g^T)^T t = [R t_w; r x (R t_w) + R t_v]
+        a0 = g[0, 0] * t0 + g[0, 1] * t1 + g[0, 2] * t2
+        a1 = g[1, 0] * t0 + g[1, 1] * t1 + g[1, 2] * t2
+        a2 = g[2, 0] * t0 + g[2, 1] * t1 + g[2, 2] * t2
+        B[l, 0] = a0
+        B[l, 1] = a1
+        B[l, 2] = a2
+        B[l, 3] = r1 * a2 - r2 * a1 + g[0, 0] * t3 + g[0, 1] * t4 + g[0, 2] * t5
+        B[l, 4] = r2 * a0 - r0 * a2 + g[1, 0] * t3 + g[1, 1] * t4 + g[1, 2] * t5
+        B[l, 5] = r0 * a1 - r1 * a0 + g[2, 0] * t3 + g[2, 1] * t4 + g[2, 2] * t5
+
+
+@njit(inline="always")
+def _accumulate_factor(X, Phi, Lam, W, H, nl, nc):
+    """``W += X Phi`` (nl x 6) and ``H[:, :nc] += X Lam`` (local columns): a factor ``X`` applied to
+    ``Phi J_0 + Lam``."""
+    for l in range(nl):
+        x0, x1, x2, x3, x4, x5 = X[l, 0], X[l, 1], X[l, 2], X[l, 3], X[l, 4], X[l, 5]
+        for c in range(6):
+            W[l, c] += x0 * Phi[0, c] + x1 * Phi[1, c] + x2 * Phi[2, c] + x3 * Phi[3, c] + x4 * Phi[4, c] + x5 * Phi[5, c]
+        for c in range(nc):
+            H[l, c] += x0 * Lam[0, c] + x1 * Lam[1, c] + x2 * Lam[2, c] + x3 * Lam[3, c] + x4 * Lam[4, c] + x5 * Lam[5, c]
+
+
 @njit
-def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dmu, dr, jac, mu_line, grav,
-                             work, v, Hl):
+def _node_gravity_split(g, Phi, Lam, grav, sw, h, fp, s, N, n, nl, off, Ls, SG, WJ, jac):
+    """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
+    ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
+    of the wrench, ``[dr x F; 0]`` with ``dr = R J^v``, and the grid terms on the D columns (those of
+    :func:`_node_gravity_tangent`) go to ``S = SG[:, :6]`` (times ``J_0``) and ``sigma = SG[:, 6:]``
+    (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``WJ`` (times ``J_0``) and to
+    ``jac`` (local columns)."""
+    r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+    F0, F1, F2 = sw * h * grav[0], sw * h * grav[1], sw * h * grav[2]
+    Ls[0] += r1 * F2 - r2 * F1
+    Ls[1] += r2 * F0 - r0 * F2
+    Ls[2] += r0 * F1 - r1 * F0
+    Ls[3] += F0
+    Ls[4] += F1
+    Ls[5] += F2
+    for c in range(6 + nl):  # dr x F = -F x (R J^v), J^v = rows 3..5 of Phi (c < 6) or Lam
+        if c < 6:
+            j0, j1, j2 = Phi[3, c], Phi[4, c], Phi[5, c]
+        else:
+            j0, j1, j2 = Lam[3, c - 6], Lam[4, c - 6], Lam[5, c - 6]
+        d0 = g[0, 0] * j0 + g[0, 1] * j1 + g[0, 2] * j2
+        d1 = g[1, 0] * j0 + g[1, 1] * j1 + g[1, 2] * j2
+        d2 = g[2, 0] * j0 + g[2, 1] * j1 + g[2, 2] * j2
+        SG[0, c] += d1 * F2 - d2 * F1
+        SG[1, c] += d2 * F0 - d0 * F2
+        SG[2, c] += d0 * F1 - d1 * F0
+        gd = grav[0] * d0 + grav[1] * d1 + grav[2] * d2
+        for col in range(n):
+            sd = sw * length_rate(fp, s, col) / N
+            if c < 6:
+                WJ[col, c] += sd * gd
+            else:
+                jac[col, _glob(c - 6, off, n)] -= sd * gd
+    for col in range(n):
+        sd = sw * length_rate(fp, s, col) / N
+        SG[0, 6 + col] += sd * (r1 * grav[2] - r2 * grav[1])
+        SG[1, 6 + col] += sd * (r2 * grav[0] - r0 * grav[2])
+        SG[2, 6 + col] += sd * (r0 * grav[1] - r1 * grav[0])
+        SG[3, 6 + col] += sd * grav[0]
+        SG[4, 6 + col] += sd * grav[1]
+        SG[5, 6 + col] += sd * grav[2]
+
+
+@njit
+def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line, grav,
+                             work, v, Hl, phis, lams, wacc, SG):
     """Backward sweep of exterior section s: subtracts from ``jac`` the step terms of dQ (module
     docstring) and carries ``Ls``/``dLs`` (spatial wrench beyond the current node) to node 0, whose
-    own load is included on exit; the last node's load is added on entry."""
+    own load is included on exit; the last node's load is added on entry.
+
+    With ``J_k = Phi_k J_0 + Lam_k`` (:func:`_section_frame_tangents`) and, inside the section,
+    ``dLs_k = dLs_N + S_k J_0 + sigma_k`` (the node loads beyond node k), each step's term
+    ``(T G)^T dmu_k`` splits into ``(A_k Phi_k + B_k S_k) J_0 + B_k dLs_N`` and a local part
+    ``A_k Lam_k + B_k sigma_k`` (:func:`_step_wrench_rows`): the factors on ``J_0`` and ``dLs_N``
+    are summed over the steps and applied once, so that a step costs O(nl^2) instead of O(nl nq)."""
     n = ip[IP_NT]
     p = s - n
     block = ip[IP_SB0 + s]
@@ -489,15 +590,29 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
     H = Hl[0]
     U = Hl[1]
     Dm = Hl[2]
+    WJ = wacc[0]
+    WL = wacc[1]
+    A = wacc[2]
+    B = wacc[3]
+    S = SG[:, :6]
+    sigma = SG[:, 6:]
+    for l in range(nl):
+        for c in range(6):
+            WJ[l, c] = 0.0
+            WL[l, c] = 0.0
+    for r in range(6):
+        for c in range(6 + nl):
+            SG[r, c] = 0.0
     if mu_line != 0.0:
         _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
                               Ls, dLs, dr, jac, v)
     for k in range(N - 1, -1, -1):
         row = traj[s0 + k]
         g = frames[f0 + k]
-        J = Jn[f0 + k]
         G = Gs[s0 + k]
         TG = TGs[s0 + k]
+        Phi = phis[f0 + k]
+        Lam = lams[f0 + k]
         _body_wrench(g, Ls, mu)
         om = row[TR_OM:TR_OM + 6]
         a1, a2, a3, a4 = tangent_coefficients(om[0] * om[0] + om[1] * om[1] + om[2] * om[2])
@@ -510,14 +625,6 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         ad_transpose(om, y, z)
         for r in range(6):
             nu[r] = mu[r] + z[r]
-        # (T G)^T dmu on the step's rows
-        _wrench_tangent(g, J, mu, dLs, dmu, False)
-        for l in range(nl):
-            rr = _glob(l, off, n)
-            t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
-            for j in range(nq):
-                jac[rr, j] -= (t0 * dmu[0, j] + t1 * dmu[1, j] + t2 * dmu[2, j] + t3 * dmu[3, j]
-                               + t4 * dmu[4, j] + t5 * dmu[5, j])
         # local Hessian: G^T (d(T^T mu)/dOm) G + d^2(Om . nu)/dq^2
         fa = (k + GAUSS[0]) / N
         fb = (k + GAUSS[1]) / N
@@ -564,6 +671,14 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
                 lr = n + a * m + i
                 for lc in range(nl):
                     H[lr, lc] += al * U[a, lc] + c * (vb * U[6, lc] - va * U[7, lc])
+        # (T G)^T dmu, split: A_k on J_k = Phi_k J_0 + Lam_k, B_k on dLs_k = dLs_N + S_k J_0 + sigma_k
+        _step_wrench_rows(TG, mu, g, nl, A, B)
+        _accumulate_factor(A, Phi, Lam, WJ, H, nl, nl)
+        if mu_line != 0.0:
+            _accumulate_factor(B, S, sigma, WJ, H, nl, nl)
+        for l in range(nl):
+            for c in range(6):
+                WL[l, c] += B[l, c]
         for lr in range(nl):
             rr = _glob(lr, off, n)
             for j in range(n):
@@ -571,12 +686,31 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
             for t in range(3 * m):
                 jac[rr, off + t] -= H[lr, n + t]
         if mu_line != 0.0:
-            _node_gravity_tangent(g, J, grav, simpson_weight(k, N) * mu_line, h, fp, s, N, n, Ls, dLs, dr, jac, v)
+            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, fp, s, N, n, nl, off, Ls, SG, WJ,
+                                jac)
+    # the summed factors, once: jac[rows] -= WJ J_0 + WL dLs_N; then dLs_0 = dLs_N + S J_0 + sigma
+    J0 = Jn[f0]
+    for l in range(nl):
+        rr = _glob(l, off, n)
+        for j in range(nq):
+            acc = 0.0
+            for c in range(6):
+                acc += WJ[l, c] * J0[c, j] + WL[l, c] * dLs[c, j]
+            jac[rr, j] -= acc
+    if mu_line != 0.0:
+        for r in range(6):
+            for j in range(nq):
+                acc = 0.0
+                for c in range(6):
+                    acc += S[r, c] * J0[c, j]
+                dLs[r, j] += acc
+            for l in range(nl):
+                dLs[r, _glob(l, off, n)] += sigma[r, l]
 
 
 @njit
 def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, traj, jac,
-                      Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc):
+                      Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG):
     """Fill ``jac`` (nq x nq) with dR/dq of :func:`~ctr_fmu._kernels.residual.evaluate` at ``q``; also
     refreshes ``frames``/``traj``. The other arguments are the arrays of :func:`jacobian_workspace`."""
     n = ip[IP_NT]
@@ -597,7 +731,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     f0 = 0
     for p in range(n):
         N = ip[IP_N + n + p]
-        _section_frame_tangents(q, ip, fp, n + p, traj, f0 - p, Jn, f0, Gs, TGs, v, Hl)
+        _section_frame_tangents(q, ip, fp, n + p, traj, f0 - p, Jn, f0, Gs, TGs, v, Hl, phis, lams)
         if p < n - 1:  # Ad_{g_x(-I)} J + e1 dI/dq
             theta = angle_gradient(q, ip, fp, ip[IP_EXI + p], th_row, w0)
             ct = np.cos(theta)
@@ -646,12 +780,12 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
         s0 -= N
         if has_g:
             mu_line += tube_constant(fp, p, FP_MU)
-        _section_wrench_tangents(q, ip, fp, n + p, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dmu, dr, jac, mu_line,
-                                 grav, work, v, Hl)
+        _section_wrench_tangents(q, ip, fp, n + p, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
+                                 grav, work, v, Hl, phis, lams, wacc, SG)
         # Q += (e1 . Lambda) d(angle)/dq at the section's first node: the orifice roll or an interface angle
         e = 0 if p == 0 else ip[IP_EXI + p - 1]
         _body_wrench(frames[f0], Ls, lam)
-        _wrench_tangent(frames[f0], Jn[f0], lam, dLs, dmu, True)
+        _wrench_tangent_axial(frames[f0], Jn[f0], lam, dLs, dmu)
         angle_gradient(q, ip, fp, e, th_row, w0)
         for i in range(nq):
             if th_row[i] != 0.0:

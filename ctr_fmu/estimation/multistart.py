@@ -14,13 +14,26 @@ from .readings import sensitivity
 from .result import CONSISTENCY_LIMIT, FitResult
 
 __all__ = ["EXACT_FIT", "MULTISTART_FAR", "MULTISTART_FORCES", "MULTISTART_ITERATIONS", "MULTISTART_NEAR",
-           "multistart", "solve_from"]
+           "STABILITY_MARGIN", "multistart", "solve_from", "statically_stable"]
 
 MULTISTART_FORCES = (-6.0, -3.0, 3.0, 6.0)  # N along the weakest direction, for cold starts
 MULTISTART_NEAR = 1.0  # N: then along every force direction, both ways
 MULTISTART_FAR = 3.0  # N: then along the two stronger directions, both ways
 MULTISTART_ITERATIONS = 40  # iteration budget of each extra start
 EXACT_FIT = 1e-6  # weighted misfit below which the readings are reproduced (noise-free data)
+STABILITY_MARGIN = 1e-9  # an eigenvalue of dR_s/dq_s with real part below -margin * max|dR_s/dq_s| is unstable
+
+
+def statically_stable(model, q_b, fit: FitResult) -> bool:
+    """Whether the fit's equilibrium is statically stable: no eigenvalue of the shape rows' exact
+    Jacobian ``dR_s/dq_s`` at ``(q_b, q_s, F)`` has a negative real part (an unstable equilibrium
+    explains the readings as well, but a robot does not rest in it: a small disturbance moves it
+    away; docs/estimation.md "What the readings can tell")."""
+    q = np.concatenate([q_b, fit.q_s])
+    J = model.jacobian(q, fit.tip_force, model.shape_cols)[model.n_act:, :]
+    if not np.isfinite(J).all():
+        return False
+    return bool(np.linalg.eigvals(J).real.min() > -STABILITY_MARGIN * np.abs(J).max())
 
 
 def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple[FitResult, list[np.ndarray]]:
@@ -38,15 +51,22 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
     estimate 0.45-4.2 N off that called itself unique); the near and far starts find the true
     basin there; a planar robot under an in-plane force has two informative readings for two
     unknowns, and a second solution 0.01 reading_std from fitting that only these starts reveal
-    (found by the property tests). Returns the best solution and the forces of the other
-    consistent ones.
+    (found by the property tests). A fit counts only if its equilibrium is statically stable
+    (:func:`statically_stable`): strongly precurved tubes rotated far from each other can explain
+    noise-free readings exactly with an unstable equilibrium under another force (found by the
+    property tests: 4.7 N instead of 1 N, and a stable one under 15.9 N). A start that converges to
+    an unstable equilibrium says that the readings have several solutions, and an exact fit under
+    more than ``MULTISTART_FAR`` (beyond the near starts) may hide one nearer the unloaded state
+    (the property tests: 8.1 N found first, 1 N true): every start runs then, even after an exact
+    fit. Of several exact fits the least force wins. Returns the best stable solution and the
+    forces of the other consistent stable ones.
     """
     t0 = time.perf_counter()
     directions = np.linalg.svd(sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2]
     starts = ([np.zeros(3)] + [c * directions[-1] for c in MULTISTART_FORCES]
               + [c * v for v in directions for c in (-MULTISTART_NEAR, MULTISTART_NEAR)]
               + [c * v for v in directions[:2] for c in (-MULTISTART_FAR, MULTISTART_FAR)])
-    results, total = [], 0
+    results, total, multiple = [], 0, False
     with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
         for k, F0 in enumerate(starts):
             budget = max_iter if k == 0 else min(max_iter, MULTISTART_ITERATIONS)
@@ -55,17 +75,30 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
             if r is None:
                 continue
             total += r.iterations
-            results.append(r)
-            if r.converged and r.misfit <= EXACT_FIT:
+            stable = r.converged and statically_stable(model, q_b, r)
+            results.append((r, stable))
+            multiple |= r.converged and not stable  # several equilibria: search every start for the stable ones
+            if stable and r.misfit <= EXACT_FIT and not multiple and np.linalg.norm(r.tip_force) <= MULTISTART_FAR:
                 break
-    good = [r for r in results if r.converged]
+    good = [r for r, stable in results if stable]
     if not good:
-        best = (min(results, key=lambda r: r.misfit) if results
-                else FitResult(q_s0, np.zeros(3), None, False, np.inf, 0, f"time limit of {max_time:g} s reached"))
-        return replace(best, converged=False, iterations=total, message=f"no start converged: {best.message}"), []
-    best = min(good, key=lambda r: r.misfit)
-    others = [r.tip_force for r in good if r is not best and r.misfit <= CONSISTENCY_LIMIT
-              and np.linalg.norm(r.tip_force - best.tip_force) > 1e-3 * (1.0 + np.linalg.norm(best.tip_force))]
+        unstable = [r for r, _ in results if r.converged]
+        if unstable:
+            best = min(unstable, key=lambda r: r.misfit)
+            message = ("only statically unstable equilibria explain the readings (the starts found no stable one): "
+                       "a robot does not rest in them")
+        else:
+            best = (min((r for r, _ in results), key=lambda r: r.misfit) if results
+                    else FitResult(q_s0, np.zeros(3), None, False, np.inf, 0, f"time limit of {max_time:g} s reached"))
+            message = f"no start converged: {best.message}"
+        return replace(best, converged=False, iterations=total, message=message), []
+    exact = [r for r in good if r.misfit <= EXACT_FIT]  # several exact fits: the least force (the nearest to unloaded)
+    best = min(exact, key=lambda r: np.linalg.norm(r.tip_force)) if exact else min(good, key=lambda r: r.misfit)
+    others = []  # the other consistent forces, each once (several starts may reach the same one)
+    for r in sorted(good, key=lambda r: r.misfit):
+        if r.misfit <= CONSISTENCY_LIMIT and all(np.linalg.norm(r.tip_force - f) > 1e-3 * (1.0 + np.linalg.norm(f))
+                                                 for f in [best.tip_force, *others]):
+            others.append(r.tip_force)
     return replace(best, iterations=total), others
 
 

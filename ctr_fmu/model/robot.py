@@ -21,7 +21,8 @@ Conventions (docs/model.md §2.1-2.3):
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from math import cos, pi, sin
+from functools import cached_property
+from math import cos, isfinite, pi, sin
 
 import numpy as np
 
@@ -185,6 +186,12 @@ class Robot:
     def n_tubes(self) -> int:
         return len(self.tubes)
 
+    @cached_property
+    def stiffness_scale(self) -> float:
+        """``EI1 + ... + EIN`` (N m^2), the scale of the shape rows of the residual (computed once:
+        every solve's convergence test reads it)."""
+        return float(sum(tube.bending_stiffness for tube in self.tubes))
+
     @property
     def outer(self) -> Tube:
         """The outermost tube (tube 1)."""
@@ -345,17 +352,18 @@ def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
         raise InvalidInputError(name, q_b, expected()) from None
     if q.shape != (2 * n,):
         raise InvalidInputError(name, np.shape(q_b), expected())
-    if not np.isfinite(q).all():
+    values = q.tolist()  # Python floats: the checks below compare scalars
+    if not all(map(isfinite, values)):
         k = int(np.flatnonzero(~np.isfinite(q))[0])
         raise InvalidInputError(f"{name}[{k}] ({q_b_names(n)[k]})", q[k], "finite (not NaN or infinite)")
     L = [t.length for t in robot.tubes]
-    if not (MIN_GUIDE_SECTION <= q[0] < L[0]):
+    if not (MIN_GUIDE_SECTION <= values[0] < L[0]):
         raise InvalidInputError(f"{name}[0] (D1)", q[0],
                                 f"in [{MIN_GUIDE_SECTION:g}, {L[0]:g}) m: tube 1 cannot be retracted past its length, "
                                 f"and a guide section {section_names(n)[n - 1]} of zero length would leave its torsion "
                                 "undetermined")
     for j in range(1, n):
-        D0, D = q[j - 1], q[j]
+        D0, D = values[j - 1], values[j]
         if D < D0 + MIN_GUIDE_SECTION:
             raise InvalidInputError(f"{name}[{j}] (D{j + 1})", D,
                                     f">= D{j} + {MIN_GUIDE_SECTION:g} = {D0 + MIN_GUIDE_SECTION:g} m: tube {j + 1}'s "

@@ -40,8 +40,8 @@ def gravity_key(gravity) -> tuple | None:
 
 
 def stiffness_scale(robot: Robot) -> float:
-    """``EI1 + ... + EIN`` (N m^2), the scale of the shape rows."""
-    return float(sum(tube.bending_stiffness for tube in robot.tubes))
+    """``EI1 + ... + EIN`` (N m^2), the scale of the shape rows (:attr:`Robot.stiffness_scale`)."""
+    return robot.stiffness_scale
 
 
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
