@@ -31,7 +31,8 @@ def test_cold_cache_prints_one_line_then_nothing(robot, monkeypatch, capsys):
     warmup.ensure_compiled()
     warmup.ensure_compiled()
     lines = capsys.readouterr().err.splitlines()
-    assert len(lines) == 1 and "compiling the numba kernels" in lines[0] and "50-110 s" in lines[0]
+    lo, hi = warmup.COLD_COMPILE_SECONDS
+    assert len(lines) == 1 and "compiling the numba kernels" in lines[0] and f"{lo}-{hi} s" in lines[0]
 
 
 def test_a_changed_kernel_source_drops_the_cached_kernels(tmp_path):

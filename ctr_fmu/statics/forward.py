@@ -78,7 +78,7 @@ def _guess_vector(robot: Robot, guess, n: int):
     if guess is None:
         return None, None
     if isinstance(guess, Equilibrium):
-        jac = guess.shape_jacobian if guess.robot == robot else None
+        jac = guess.shape_jacobian if guess.robot is robot or guess.robot == robot else None
         guess = guess.q_s if guess.robot == robot else None
         if guess is None:
             return None, None

@@ -27,7 +27,7 @@ from ..model.robot import Discretisation, Precurvature, Robot, Tube
 
 __all__ = ["ensure_compiled", "cache_is_warm", "COLD_COMPILE_SECONDS"]
 
-COLD_COMPILE_SECONDS = (50, 110)  # measured: one idle core to a shared, loaded one (docs/discretisation.md section 6)
+COLD_COMPILE_SECONDS = (60, 240)  # measured: 77 s on an idle core to 228 s on a loaded one (docs/discretisation.md section 6)
 _state = {"done": False}
 
 
