@@ -47,11 +47,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
     """Solve ``fun(x) = 0`` from ``x0``; convergence is ``|fun(x)| / scale <= tol``.
 
     ``jac(x)`` returns the exact Jacobian; ``jacobian`` (optional) is a good approximation to start
-    from (e.g. the previous solution's), updated by Broyden's formula until a step fails. The
-    result's ``jacobian`` is the last exact one (or ``jacobian`` if none was needed), not its
-    Broyden updates: those are right along the steps taken and drift elsewhere, and a warm start
-    converges faster from an exact Jacobian a few millimetres away (docs/benchmarks.md "Real time":
-    3-4 iterations after a 1 mm step, against 8 from the updated matrix).
+    from (e.g. the previous solution's), updated by Broyden's formula until a step fails.
     ``max_time`` (s) bounds this solve; ``time_limit`` is the limit a timeout message names (the
     caller's whole budget when ``max_time`` is what is left of it; default ``max_time``).
     """
@@ -62,19 +58,17 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
     if not np.isfinite(norm):
         return NewtonResult(x, f, jacobian, False, norm, 0, 0, "residual is not finite at the initial guess")
     B = jacobian
-    base = jacobian  # the last exact Jacobian (or the given one): what the result carries
     owned = False  # whether B is this solve's own array (updated in place)
     exact = False
     n_jac = 0
     for it in range(1, max_iter + 1):
         if norm <= tol:
-            return NewtonResult(x, f, base, True, norm, it - 1, n_jac, "converged")
+            return NewtonResult(x, f, B, True, norm, it - 1, n_jac, "converged")
         if time.perf_counter() - t0 > max_time:
             limit = max_time if time_limit is None else time_limit
-            return NewtonResult(x, f, base, False, norm, it - 1, n_jac, f"time limit of {limit:g} s reached")
+            return NewtonResult(x, f, B, False, norm, it - 1, n_jac, f"time limit of {limit:g} s reached")
         if B is None:
-            B = base = jac(x)
-            base.flags.writeable = False  # carried by the result (statics.solve.carried_factors)
+            B = jac(x)
             n_jac += 1
             exact = True
             owned = False  # jac() may return an array its caller keeps
@@ -85,7 +79,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
             step, cond = _min_norm_step(B, f)
             accepted, x_new, f_new, norm_new = _line_search(fun, x, step, norm, scale, exact)
             if not accepted:
-                return NewtonResult(x, f, base, False, norm, it, n_jac, "line search failed with the exact Jacobian "
+                return NewtonResult(x, f, B, False, norm, it, n_jac, "line search failed with the exact Jacobian "
                                     f"(no descent; its condition number is {cond:.3g})")
         if not accepted:
             B = None  # the approximate Jacobian misled us: recompute exactly and retry from the same point
@@ -99,7 +93,7 @@ def solve(fun, jac, x0, *, scale: float, tol: float, max_iter: int = 50, jacobia
         B = _ger(1.0 / float(dx @ dx), dx, df - B @ dx, a=B.T, overwrite_a=1).T
         exact = False
         x, f, norm = x_new, f_new, norm_new
-    return NewtonResult(x, f, base, norm <= tol, norm, max_iter, n_jac,
+    return NewtonResult(x, f, B, norm <= tol, norm, max_iter, n_jac,
                         "converged" if norm <= tol else f"no convergence in {max_iter} iterations")
 
 

@@ -4,7 +4,6 @@ Newton solve of the shape rows at fixed base kinematics (seed eq. 13, docs/model
 
 from __future__ import annotations
 
-import weakref
 from functools import lru_cache
 
 import numpy as np
@@ -76,7 +75,7 @@ def _broyden_shape(model: StaticModel, q_b, force, x0, jacobian, load_scale, sca
     """The iterations of :func:`ctr_fmu.statics.newton.solve` on the shape rows while they are
     full Broyden steps that decrease ``|R_s|`` sufficiently, from ``jacobian`` and then once from
     the exact Jacobian, compiled whole (:func:`broyden_kernel`). Converged, or stopped at its last
-    accepted point; the result carries ``jacobian`` or the refreshed exact one."""
+    accepted point (``jacobian`` there is the updated approximation)."""
     q = np.concatenate([q_b, np.asarray(x0, dtype=float)])
     F = load_scale * np.asarray(force, dtype=float)
     nb = model.n_act
@@ -93,26 +92,6 @@ def _broyden_shape(model: StaticModel, q_b, force, x0, jacobian, load_scale, sca
     return r
 
 
-_FACTORS: dict[int, tuple] = {}  # id of a read-only carried Jacobian -> (weak reference to it, lu, piv, info)
-MAX_FACTORS = 16
-
-
-def carried_factors(jacobian: np.ndarray) -> tuple:
-    """``getrf`` factors ``(lu, piv, info)`` of a carried Jacobian. A read-only one (what the solvers
-    carry: :func:`ctr_fmu.statics.newton.solve` and :func:`broyden_kernel` mark the exact Jacobians
-    they return) is factorised once and the factors are reused while it lives; a writable one is
-    factorised on every call."""
-    hit = _FACTORS.get(id(jacobian))
-    if hit is not None and hit[0]() is jacobian:
-        return hit[1:]
-    factors = _getrf(np.array(jacobian, dtype=float, order="C"))
-    if not jacobian.flags.writeable:
-        if len(_FACTORS) >= MAX_FACTORS:
-            _FACTORS.pop(next(iter(_FACTORS)))
-        _FACTORS[id(jacobian)] = (weakref.ref(jacobian), *factors)
-    return factors
-
-
 def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity, scale, tol, max_iter, refresh=None):
     """:func:`ctr_fmu._kernels.warm.broyden_square` from the approximate Jacobian ``jacobian``
     (copied), ``q`` and ``F`` updated in place. Where it stops with iterations left, ``refresh(q,
@@ -120,28 +99,26 @@ def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity,
     from there once: what :func:`ctr_fmu.statics.newton.solve` does after a refused Broyden step,
     while the exact Jacobian's full steps are accepted (its line search would take them first).
     Returns ``(NewtonResult, Evaluation at the solution or None)``; the result's ``x`` and ``f``
-    are the caller's to fill, its ``jacobian`` is ``jacobian`` or the refreshed exact one, never
-    the kernel's Broyden updates (as :func:`ctr_fmu.statics.newton.solve`)."""
+    are the caller's to fill."""
     total, exact = 0, 0
     a = model.arrays
     R, frames, traj, ws = model.buffers
     while True:
         A = np.array(jacobian, dtype=float, order="C")  # updated in place: never the caller's array
-        lu, piv, info = carried_factors(jacobian)
+        lu, piv, info = _getrf(A)
         if info != 0:
-            return newton.NewtonResult(None, None, jacobian, False, np.inf, total, exact, "singular Jacobian"), None
+            return newton.NewtonResult(None, None, A, False, np.inf, total, exact, "singular Jacobian"), None
         status, it, norm, energy = broyden_square(q, F, P, t, row_scale, model.spatial, gravity, model.variant_energy,
                                                   a.ip, a.fp, R, frames, traj, ws, A, lu, piv, scale, tol,
                                                   max_iter - total)
         total += it
         if status == CONVERGED:
             ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())  # at (q, F): the last evaluated
-            return newton.NewtonResult(None, None, jacobian, True, float(norm), total, exact, "converged", ev), ev
+            return newton.NewtonResult(None, None, A, True, float(norm), total, exact, "converged", ev), ev
         if refresh is None or exact or total >= max_iter:
-            return newton.NewtonResult(None, None, jacobian, False, float(norm), total, exact,
+            return newton.NewtonResult(None, None, A, False, float(norm), total, exact,
                                        f"no convergence in {total} iterations"), None
         jacobian, exact = refresh(q, F), 1
-        jacobian.flags.writeable = False  # carried from here on: factorised once (carried_factors)
 
 
 def equilibrium_from(model: StaticModel, q_b, force, result, iterations, load_factor: float = 1.0) -> Equilibrium:
