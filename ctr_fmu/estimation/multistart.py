@@ -55,11 +55,12 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
     (:func:`statically_stable`): strongly precurved tubes rotated far from each other can explain
     noise-free readings exactly with an unstable equilibrium under another force (found by the
     property tests: 4.7 N instead of 1 N, and a stable one under 15.9 N). A start that converges to
-    an unstable equilibrium says that the readings have several solutions, and an exact fit under
-    more than ``MULTISTART_FAR`` (beyond the near starts) may hide one nearer the unloaded state
-    (the property tests: 8.1 N found first, 1 N true): every start runs then, even after an exact
-    fit. Of several exact fits the least force wins. Returns the best stable solution and the
-    forces of the other consistent stable ones.
+    an unstable equilibrium says that the readings have several solutions: every start runs then,
+    even after an exact fit, and of several exact fits the least force wins. An exact stable fit
+    found first still ends the search (running every start costs 10-20 times a cold estimate
+    under forces of a few N), so a second stable solution that no unstable one betrays is not
+    looked for (docs/estimation.md). Returns the best stable solution and the forces of the other
+    consistent stable ones.
     """
     t0 = time.perf_counter()
     directions = np.linalg.svd(sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2]
@@ -78,7 +79,7 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
             stable = r.converged and statically_stable(model, q_b, r)
             results.append((r, stable))
             multiple |= r.converged and not stable  # several equilibria: search every start for the stable ones
-            if stable and r.misfit <= EXACT_FIT and not multiple and np.linalg.norm(r.tip_force) <= MULTISTART_FAR:
+            if stable and r.misfit <= EXACT_FIT and not multiple:
                 break
     good = [r for r, stable in results if stable]
     if not good:
