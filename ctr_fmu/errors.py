@@ -10,7 +10,7 @@ import operator
 
 import numpy as np
 
-__all__ = ["InvalidInputError", "SolveFailure", "check_finite", "check_solver_limits", "check_vector"]
+__all__ = ["InvalidInputError", "SolveFailure", "check_finite", "check_solver_limits", "check_vector", "first_nonfinite"]
 
 
 class InvalidInputError(ValueError):
@@ -68,6 +68,14 @@ def check_solver_limits(tol: float, max_iter: int, max_time: float) -> None:
         raise InvalidInputError("max_time", max_time, "> 0 s")
 
 
+def first_nonfinite(values: list) -> int | None:
+    """The index of the first NaN or infinite entry of a list of floats, or ``None``."""
+    for k, v in enumerate(values):
+        if not math.isfinite(v):
+            return k
+    return None
+
+
 def check_vector(name: str, value, size: int) -> np.ndarray:
     """A finite float vector of the given size, or a clear error naming ``name``."""
     try:
@@ -76,7 +84,7 @@ def check_vector(name: str, value, size: int) -> np.ndarray:
         raise InvalidInputError(name, value, f"{size} real numbers") from None
     if v.shape != (size,):
         raise InvalidInputError(name, np.shape(value), f"shape ({size},)")
-    if not all(map(math.isfinite, v.tolist())):
-        k = int(np.flatnonzero(~np.isfinite(v))[0])
+    k = first_nonfinite(v.tolist())
+    if k is not None:
         raise InvalidInputError(f"{name}[{k}]", v[k], "finite (not NaN or infinite)")
     return v

@@ -258,6 +258,25 @@ def _wrench_tangent_axial(g, J, mu, dLs, dmu):
                      + u1 * J[5, j] - u2 * J[4, j])
 
 
+@njit(inline="always")
+def _rotate(g, x0, x1, x2):
+    """``R x`` for the rotation block ``R`` of the frame g."""
+    return (g[0, 0] * x0 + g[0, 1] * x1 + g[0, 2] * x2, g[1, 0] * x0 + g[1, 1] * x1 + g[1, 2] * x2,
+            g[2, 0] * x0 + g[2, 1] * x1 + g[2, 2] * x2)
+
+
+@njit(inline="always")
+def _add_point_wrench(g, F0, F1, F2, Ls):
+    """``Ls += [r x F; F]``: a force F (spatial) at the frame g's origin r."""
+    r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+    Ls[0] += r1 * F2 - r2 * F1
+    Ls[1] += r2 * F0 - r0 * F2
+    Ls[2] += r0 * F1 - r1 * F0
+    Ls[3] += F0
+    Ls[4] += F1
+    Ls[5] += F2
+
+
 @njit
 def _point_force_tangent(g, J, F, dF_body, Ls, dLs, dr):
     """Add a force ``F`` (spatial) at the frame g's origin: ``Ls += [r x F; F]``, and
@@ -265,28 +284,20 @@ def _point_force_tangent(g, J, F, dF_body, Ls, dLs, dr):
     (``dF_body`` the body force of a follower load, zero for a spatially fixed force)."""
     nq = J.shape[1]
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
-    Ls[0] += r1 * F[2] - r2 * F[1]
-    Ls[1] += r2 * F[0] - r0 * F[2]
-    Ls[2] += r0 * F[1] - r1 * F[0]
-    Ls[3] += F[0]
-    Ls[4] += F[1]
-    Ls[5] += F[2]
+    _add_point_wrench(g, F[0], F[1], F[2], Ls)
     follower = dF_body[0] != 0.0 or dF_body[1] != 0.0 or dF_body[2] != 0.0
     for j in range(nq):
-        for a in range(3):
-            dr[a, j] = g[a, 0] * J[3, j] + g[a, 1] * J[4, j] + g[a, 2] * J[5, j]
-        d0, d1, d2 = dr[0, j], dr[1, j], dr[2, j]
+        d0, d1, d2 = _rotate(g, J[3, j], J[4, j], J[5, j])
+        dr[0, j] = d0
+        dr[1, j] = d1
+        dr[2, j] = d2
         dLs[0, j] += d1 * F[2] - d2 * F[1]
         dLs[1, j] += d2 * F[0] - d0 * F[2]
         dLs[2, j] += d0 * F[1] - d1 * F[0]
         if follower:
             w0, w1, w2 = J[0, j], J[1, j], J[2, j]
-            b0 = w1 * dF_body[2] - w2 * dF_body[1]
-            b1 = w2 * dF_body[0] - w0 * dF_body[2]
-            b2 = w0 * dF_body[1] - w1 * dF_body[0]
-            e0 = g[0, 0] * b0 + g[0, 1] * b1 + g[0, 2] * b2
-            e1 = g[1, 0] * b0 + g[1, 1] * b1 + g[1, 2] * b2
-            e2 = g[2, 0] * b0 + g[2, 1] * b1 + g[2, 2] * b2
+            e0, e1, e2 = _rotate(g, w1 * dF_body[2] - w2 * dF_body[1], w2 * dF_body[0] - w0 * dF_body[2],
+                                 w0 * dF_body[1] - w1 * dF_body[0])
             dLs[0, j] += r1 * e2 - r2 * e1
             dLs[1, j] += r2 * e0 - r0 * e2
             dLs[2, j] += r0 * e1 - r1 * e0
@@ -306,15 +317,9 @@ def _node_gravity_tangent(g, J, grav, sw, h, fp, s, N, n, Ls, dLs, dr, jac, v):
         zero[a] = 0.0
     _point_force_tangent(g, J, F, zero, Ls, dLs, dr)
     nq = J.shape[1]
-    r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
     for col in range(n):
         sd = sw * length_rate(fp, s, col) / N
-        dLs[0, col] += sd * (r1 * grav[2] - r2 * grav[1])
-        dLs[1, col] += sd * (r2 * grav[0] - r0 * grav[2])
-        dLs[2, col] += sd * (r0 * grav[1] - r1 * grav[0])
-        dLs[3, col] += sd * grav[0]
-        dLs[4, col] += sd * grav[1]
-        dLs[5, col] += sd * grav[2]
+        _add_point_wrench(g, sd * grav[0], sd * grav[1], sd * grav[2], dLs[:, col])
         for j in range(nq):
             jac[col, j] -= sd * (grav[0] * dr[0, j] + grav[1] * dr[1, j] + grav[2] * dr[2, j])
 
@@ -517,47 +522,32 @@ def _accumulate_factor(X, Phi, Lam, W, H, nl, nc):
 
 
 @njit
-def _node_gravity_split(g, Phi, Lam, grav, sw, h, fp, s, N, n, nl, off, Ls, SG, WJ, jac):
+def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, WJ, jac):
     """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
     ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
     of the wrench, ``[dr x F; 0]`` with ``dr = R J^v``, and the grid terms on the D columns (those of
     :func:`_node_gravity_tangent`) go to ``S = SG[:, :6]`` (times ``J_0``) and ``sigma = SG[:, 6:]``
     (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``WJ`` (times ``J_0``) and to
-    ``jac`` (local columns)."""
-    r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+    ``jac`` (local columns). ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
     F0, F1, F2 = sw * h * grav[0], sw * h * grav[1], sw * h * grav[2]
-    Ls[0] += r1 * F2 - r2 * F1
-    Ls[1] += r2 * F0 - r0 * F2
-    Ls[2] += r0 * F1 - r1 * F0
-    Ls[3] += F0
-    Ls[4] += F1
-    Ls[5] += F2
+    _add_point_wrench(g, F0, F1, F2, Ls)
     for c in range(6 + nl):  # dr x F = -F x (R J^v), J^v = rows 3..5 of Phi (c < 6) or Lam
         if c < 6:
-            j0, j1, j2 = Phi[3, c], Phi[4, c], Phi[5, c]
+            d0, d1, d2 = _rotate(g, Phi[3, c], Phi[4, c], Phi[5, c])
         else:
-            j0, j1, j2 = Lam[3, c - 6], Lam[4, c - 6], Lam[5, c - 6]
-        d0 = g[0, 0] * j0 + g[0, 1] * j1 + g[0, 2] * j2
-        d1 = g[1, 0] * j0 + g[1, 1] * j1 + g[1, 2] * j2
-        d2 = g[2, 0] * j0 + g[2, 1] * j1 + g[2, 2] * j2
+            d0, d1, d2 = _rotate(g, Lam[3, c - 6], Lam[4, c - 6], Lam[5, c - 6])
         SG[0, c] += d1 * F2 - d2 * F1
         SG[1, c] += d2 * F0 - d0 * F2
         SG[2, c] += d0 * F1 - d1 * F0
-        gd = grav[0] * d0 + grav[1] * d1 + grav[2] * d2
+        gd = sw * (grav[0] * d0 + grav[1] * d1 + grav[2] * d2)
         for col in range(n):
-            sd = sw * length_rate(fp, s, col) / N
             if c < 6:
-                WJ[col, c] += sd * gd
+                WJ[col, c] += rate[col] * gd
             else:
-                jac[col, _glob(c - 6, off, n)] -= sd * gd
+                jac[col, _glob(c - 6, off, n)] -= rate[col] * gd
     for col in range(n):
-        sd = sw * length_rate(fp, s, col) / N
-        SG[0, 6 + col] += sd * (r1 * grav[2] - r2 * grav[1])
-        SG[1, 6 + col] += sd * (r2 * grav[0] - r0 * grav[2])
-        SG[2, 6 + col] += sd * (r0 * grav[1] - r1 * grav[0])
-        SG[3, 6 + col] += sd * grav[0]
-        SG[4, 6 + col] += sd * grav[1]
-        SG[5, 6 + col] += sd * grav[2]
+        sd = sw * rate[col]
+        _add_point_wrench(g, sd * grav[0], sd * grav[1], sd * grav[2], SG[:, 6 + col])
 
 
 @njit
@@ -596,6 +586,9 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
     B = wacc[3]
     S = SG[:, :6]
     sigma = SG[:, 6:]
+    rate = v[8]  # dh/dD_j of the section's grid
+    for j in range(n):
+        rate[j] = length_rate(fp, s, j) / N
     for l in range(nl):
         for c in range(6):
             WJ[l, c] = 0.0
@@ -686,8 +679,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
             for t in range(3 * m):
                 jac[rr, off + t] -= H[lr, n + t]
         if mu_line != 0.0:
-            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, fp, s, N, n, nl, off, Ls, SG, WJ,
-                                jac)
+            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, off, Ls, SG, WJ, jac)
     # the summed factors, once: jac[rows] -= WJ J_0 + WL dLs_N; then dLs_0 = dLs_N + S J_0 + sigma
     J0 = Jn[f0]
     for l in range(nl):

@@ -22,11 +22,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
 from functools import cached_property
-from math import cos, isfinite, pi, sin
+from math import cos, pi, sin
 
 import numpy as np
 
-from ..errors import InvalidInputError, check_finite
+from ..errors import InvalidInputError, check_finite, first_nonfinite
 from .grid import default_steps, minimum_steps
 
 __all__ = ["BASIS_NAMES", "Discretisation", "MAX_BASIS_ORDER", "MAX_PRECURVATURE_TERMS", "MAX_STEPS", "MIN_GUIDE_SECTION",
@@ -353,8 +353,8 @@ def validate_q_b(robot: Robot, q_b, name: str = "q_b") -> np.ndarray:
     if q.shape != (2 * n,):
         raise InvalidInputError(name, np.shape(q_b), expected())
     values = q.tolist()  # Python floats: the checks below compare scalars
-    if not all(map(isfinite, values)):
-        k = int(np.flatnonzero(~np.isfinite(q))[0])
+    k = first_nonfinite(values)
+    if k is not None:
         raise InvalidInputError(f"{name}[{k}] ({q_b_names(n)[k]})", q[k], "finite (not NaN or infinite)")
     L = [t.length for t in robot.tubes]
     if not (MIN_GUIDE_SECTION <= values[0] < L[0]):

@@ -78,11 +78,9 @@ def _guess_vector(robot: Robot, guess, n: int):
     if guess is None:
         return None, None
     if isinstance(guess, Equilibrium):
-        jac = guess.shape_jacobian if guess.robot is robot or guess.robot == robot else None
-        guess = guess.q_s if guess.robot == robot else None
-        if guess is None:
+        if not (guess.robot is robot or guess.robot == robot):  # identity first: this runs in every warm step
             return None, None
-        return np.array(guess, dtype=float), jac
+        return np.array(guess.q_s, dtype=float), guess.shape_jacobian
     g = check_vector("guess", guess, n)
     return g, None
 
