@@ -183,3 +183,38 @@ def test_cosim_command_writes_the_signals_and_the_force_plot(tmp_path, capsys):
     assert "estimator.tip_force_z_N" in header[0] and "environment.penetration_m" in header[0]
     assert (tmp_path / "palpate.png").stat().st_size > 10_000
     assert "max |estimated - true|" in capsys.readouterr().out
+
+
+def test_builds_of_one_compiled_copy_wait_for_each_other(monkeypatch, tmp_path, fmu_dir):
+    """``build_fmu`` starts its compiling child only while it holds the copy's lock: a build
+    started while another process holds it waits, and its child starts after the release."""
+    import threading
+    import time
+    from pathlib import Path
+
+    from ctr_fmu.cosim import fmubuild
+
+    started = []
+    run = fmubuild.subprocess.run
+    monkeypatch.setattr(fmubuild.subprocess, "run", lambda *a, **k: started.append(time.monotonic()) or run(*a, **k))
+    source = Path(fmubuild.__file__).resolve().parents[1]
+    package = fmubuild.package_name(source)
+    root = fmubuild.compiled_copy(source, package)
+    errors = []
+
+    def build():
+        try:
+            fmubuild.build_fmu("environment", MODELS / "table1.toml", tmp_path)
+        except Exception as exc:  # reported below, in the test's thread
+            errors.append(exc)
+
+    with fmubuild.copy_lock(root, package):
+        worker = threading.Thread(target=build)
+        worker.start()
+        time.sleep(2.0)  # far longer than the build's steps before its child (staging a few files)
+        assert started == [] and worker.is_alive()
+        released = time.monotonic()
+    worker.join(timeout=600)
+    assert not errors, errors
+    assert started and started[0] >= released
+    assert (tmp_path / "CtrEnvironment.fmu").is_file()

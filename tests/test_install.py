@@ -20,10 +20,17 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="module")
-def installed(tmp_path_factory):
-    """(python of the venv, its bin directory, an empty working directory, the wheel)."""
-    tmp = tmp_path_factory.mktemp("install")
+FIRST_FORWARD = ("ctr-fmu", "forward", "--robot", "models/table1.toml", "--d-mm", "40", "80", "--alpha-deg", "0", "0",
+                 "--force-n", "0", "0", "-0.5", "--json")
+
+
+def prepare_install(folder) -> Path:
+    """Build the wheel, install it into a fresh venv and run :data:`FIRST_FORWARD` there once, from
+    an empty directory: the venv's first call, which compiles its kernels into an empty numba
+    cache. Its exit code and output go to ``first-forward.json``. Run by the background job of
+    tests/conftest.py when the session collects these tests (or by the fixture, without one)."""
+    tmp = Path(folder)
+    tmp.mkdir(parents=True, exist_ok=True)
     subprocess.run([sys.executable, "-m", "pip", "wheel", str(ROOT), "--no-deps", "-q",
                     "-w", str(tmp / "dist")], check=True, capture_output=True, text=True)
     wheel = next((tmp / "dist").glob("ctr_fmu-*.whl"))
@@ -33,14 +40,37 @@ def installed(tmp_path_factory):
                    check=True, capture_output=True, text=True)
     work = tmp / "elsewhere"
     work.mkdir()
-    return bindir / "python", bindir, work, wheel
+    done = subprocess.run(FIRST_FORWARD, cwd=work, env=_environment(bindir), capture_output=True, text=True,
+                          timeout=1800)
+    (tmp / "first-forward.json").write_text(json.dumps({"returncode": done.returncode, "stdout": done.stdout,
+                                                       "stderr": done.stderr}))
+    (tmp / ".done").write_text("")
+    return tmp
+
+
+@pytest.fixture(scope="module")
+def installed(tmp_path_factory):
+    """(python of the venv, its bin directory, an empty working directory, the wheel, the record of
+    the venv's first call) after :func:`prepare_install`."""
+    from conftest import background_result
+
+    tmp = background_result("install", "installed") or prepare_install(tmp_path_factory.mktemp("install"))
+    bindir = tmp / "venv" / "bin"
+    first = json.loads((tmp / "first-forward.json").read_text())
+    return bindir / "python", bindir, tmp / "elsewhere", next((tmp / "dist").glob("ctr_fmu-*.whl")), first
+
+
+def _environment(bindir) -> dict:
+    """This process's environment without its import path and numba cache, the venv first on PATH."""
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    env["PATH"] = f"{bindir}{os.pathsep}{env['PATH']}"
+    return env
 
 
 def _run(installed, *args, timeout=900):
-    _, bindir, work, _ = installed
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
-    env["PATH"] = f"{bindir}{os.pathsep}{env['PATH']}"
-    done = subprocess.run(list(args), cwd=work, env=env, capture_output=True, text=True, timeout=timeout)
+    _, bindir, work, _, _ = installed
+    done = subprocess.run(list(args), cwd=work, env=_environment(bindir), capture_output=True, text=True,
+                          timeout=timeout)
     assert done.returncode == 0, f"{' '.join(map(str, args))} failed:\n{done.stdout}\n{done.stderr}"
     return done.stdout
 
@@ -56,7 +86,7 @@ def test_the_wheel_holds_every_layer_the_models_and_the_references(installed):
 
 
 def test_the_installed_package_is_imported_from_the_environment(installed):
-    python, _, _, _ = installed
+    python = installed[0]
     where = _run(installed, str(python), "-c", "import ctr_fmu, ctr_fmu_reference, ctr_fmu.models as m; "
                  "print(ctr_fmu.__file__); print(ctr_fmu_reference.__file__); print(m.__file__)").split()
     venv_dir = python.parents[1]
@@ -64,10 +94,13 @@ def test_the_installed_package_is_imported_from_the_environment(installed):
 
 
 def test_the_command_line_runs_from_another_directory(installed):
+    first = installed[4]  # the venv's first call: the kernels compiled into an empty cache, then the solve
+    assert first["returncode"] == 0, f"{' '.join(FIRST_FORWARD)} failed:\n{first['stdout']}\n{first['stderr']}"
+    assert "compiling the numba kernels" in first["stderr"]
+    assert json.loads(first["stdout"])["converged"] is True
     assert "build-fmu" in _run(installed, "ctr-fmu", "--help")
-    out = json.loads(_run(installed, "ctr-fmu", "forward", "--robot", "models/table1.toml", "--d-mm", "40", "80",
-                          "--alpha-deg", "0", "0", "--force-n", "0", "0", "-0.5", "--json"))
-    assert out["converged"] is True
+    again = json.loads(_run(installed, *FIRST_FORWARD))  # now from the venv's cache
+    assert again == json.loads(first["stdout"])
     dest = installed[2] / "dist"
     _run(installed, "ctr-fmu", "build-fmu", "--unit", "robot", "-o", str(dest))
     assert (dest / "CtrRobot.fmu").is_file()

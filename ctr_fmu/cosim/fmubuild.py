@@ -18,6 +18,12 @@ copy it imports) and in the builder the child process calls (``pythonfmu.FmuBuil
 ``pythonfmu3.FmuBuilder``); the copy, its compilation, the check of the unit (:func:`warm_up`), the
 robot files, ``requirements.txt`` and the numba cache are the same code. This module imports
 neither pythonfmu nor pythonfmu3 (the child does, from the FMI version it builds).
+
+Builds of the same sources share the compiled copy, and with it one numba cache; numba does not
+lock its cache index, so two processes compiling the same kernel at once could leave an index
+entry naming the other's machine code. :func:`build_fmu` therefore holds an exclusive lock on the
+copy (``<package>.lock`` beside it, POSIX ``flock``) while its child compiles and while the cache
+is packed: concurrent builds (parallel ``make`` jobs, test workers) wait for each other.
 """
 
 from __future__ import annotations
@@ -30,6 +36,7 @@ import subprocess
 import sys
 import tempfile
 import zipfile
+from contextlib import contextmanager
 from importlib import metadata
 from pathlib import Path
 
@@ -44,8 +51,8 @@ from ..statics.forward import forward
 from .components import OK, ContactRobotUnit, EnvironmentUnit, EstimatorUnit, RobotUnit
 
 __all__ = ["FMI_VERSIONS", "FMU_LAYERS", "MODELS", "RUNTIME_REQUIREMENTS", "SCRIPTS", "SLAVE_CLASSES", "SOURCE_STAMP",
-           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "layer_sources", "package_name", "warm_up",
-           "warm_up_path"]
+           "build_cache_dir", "build_fmu", "build_staged", "compiled_copy", "copy_lock", "layer_sources", "package_name",
+           "warm_up", "warm_up_path"]
 
 MODELS = {"estimator": "CtrEstimator", "robot": "CtrRobot", "contact": "CtrContactRobot",
           "environment": "CtrEnvironment"}  # unit -> modelIdentifier
@@ -199,14 +206,33 @@ def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50, field_deg
         digest = hashlib.sha256((text + package).encode() + files).hexdigest()[:8]
         script = f"{model.lower()}_{digest}" if fmi_version == 2 else f"{model.lower()}_fmi3_{digest}"
         (stage / f"{script}.py").write_text(text)
-        done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), str(root), package, unit, robot_file.name,
-                               str(int(shape_samples)), str(dest.resolve()), script, str(fmi_version)],
-                              capture_output=True, text=True)
-        if done.returncode != 0:
-            raise RuntimeError(f"building the {unit} FMU (FMI {fmi_version}.0) failed:\n{done.stdout}{done.stderr}")
-        fmu = dest / f"{model}.fmu"
-        _add_numba_cache(fmu, root, package)
+        with copy_lock(root, package):
+            done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), str(root), package, unit,
+                                   robot_file.name, str(int(shape_samples)), str(dest.resolve()), script,
+                                   str(fmi_version)], capture_output=True, text=True)
+            if done.returncode != 0:
+                raise RuntimeError(f"building the {unit} FMU (FMI {fmi_version}.0) failed:\n{done.stdout}{done.stderr}")
+            fmu = dest / f"{model}.fmu"
+            _add_numba_cache(fmu, root, package)
     return fmu
+
+
+@contextmanager
+def copy_lock(root: Path, package: str):
+    """Hold the exclusive lock of the compiled copy ``root/package`` (module docstring): blocks
+    until no other build of the same sources compiles into its numba cache. Where ``fcntl`` is
+    missing (Windows) builds are not serialised."""
+    try:
+        import fcntl
+    except ImportError:
+        yield
+        return
+    with open(root / f"{package}.lock", "a") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
 
 
 def _stage_package(source: Path, target: Path) -> None:
