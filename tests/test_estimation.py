@@ -232,7 +232,7 @@ def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
 def test_a_warm_estimate_reports_the_state_it_returns(robot):
     """The warm path hands its last evaluation to the estimate instead of evaluating again: the
     readings, tip and residual of the equilibrium are those of a fresh evaluation at its state."""
-    from ctr_fmu.statics.solve import static_model, stiffness_scale
+    from ctr_fmu.statics.solve import static_model
 
     F = np.array([0.2, -0.1, 0.3])
     eq0 = ctr_fmu.forward(robot, Q_B, F, frame="spatial")
@@ -245,7 +245,7 @@ def test_a_warm_estimate_reports_the_state_it_returns(robot):
     eq = est.equilibrium
     assert np.array_equal(eq.tau_b, [-ev.R[0], -ev.R[1], ev.R[2], ev.R[3]])
     assert np.array_equal(eq.tip_position, ev.g_tip[:3, 3]) and np.array_equal(eq.frames, ev.frames)
-    assert eq.residual_norm == np.linalg.norm(ev.R[4:]) / stiffness_scale(robot) and eq.energy == ev.energy
+    assert eq.residual_norm == np.linalg.norm(ev.R[4:]) / robot.stiffness_scale and eq.energy == ev.energy
 
 
 def test_the_readings_target_makes_the_misfit_affine():

@@ -170,12 +170,12 @@ def test_compiled_warm_start_takes_the_interpreted_solvers_steps(robot, step):
     back the updated Jacobian; where its first full step is refused it goes on from the exact
     Jacobian, as ``newton.solve`` does."""
     from ctr_fmu.statics import newton
-    from ctr_fmu.statics.solve import _broyden_shape, static_model, stiffness_scale
+    from ctr_fmu.statics.solve import _broyden_shape, static_model
 
     q_b, F = np.array([0.04, 0.08, 0.2, -0.3]), np.array([0.2, -0.3, 0.1])
     eq = ctr_fmu.forward(robot, q_b, F, frame="spatial")
     model = static_model(robot, "spatial", "energy", None)
-    moved, scale = q_b + step, stiffness_scale(robot)
+    moved, scale = q_b + step, robot.stiffness_scale
     fast = _broyden_shape(model, moved, F, eq.q_s, eq.shape_jacobian, 1.0, scale, 1e-10, 50)
     ref = newton.solve(lambda x: model.residual(np.concatenate([moved, x]), F)[4:], None, eq.q_s, scale=scale,
                        tol=1e-10, jacobian=eq.shape_jacobian)

@@ -17,7 +17,6 @@ from hypothesis import strategies as st
 
 import ctr_fmu
 from ctr_fmu._kernels.residual import StaticModel
-from ctr_fmu.statics.solve import stiffness_scale
 from ctr_fmu.validation.audit import audit_equilibrium, audit_estimate, audit_inverse
 from ctr_fmu.validation.campaign import draw_q_b, draw_state
 
@@ -54,7 +53,7 @@ def test_forward_converges_truthfully_or_says_it_did_not(state):
     _assert_ok(audit_equilibrium(eq))
     if not eq.converged:  # the reported residual is the true one, and it is not small
         R = StaticModel(robot, frame, "energy").residual(eq.q, force)
-        true_norm = np.linalg.norm(R[4:]) / stiffness_scale(robot)
+        true_norm = np.linalg.norm(R[4:]) / robot.stiffness_scale
         assert np.isclose(eq.residual_norm, true_norm, rtol=1e-6, atol=1e-14) or eq.residual_norm > 1e-10
 
 

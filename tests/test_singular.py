@@ -10,7 +10,6 @@ from test_quasistatic import classical_critical_curvature, constant_curvature_ro
 import ctr_fmu
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu.statics.forward import MIN_RAMP_STEP, unloaded_guess
-from ctr_fmu.statics.solve import stiffness_scale
 from ctr_fmu.statics.stiffness import stiffness
 
 FOLLOWER = np.array([4.0, -5.0, 5.0])
@@ -23,7 +22,7 @@ def test_stalled_ramp_keeps_its_last_good_state(robot):
     assert f"{100 * eq.load_factor:.1f} %" in eq.message and "last_good" in eq.message
     assert np.allclose(good.tip_force, eq.load_factor * FOLLOWER, rtol=1e-15)
     R = StaticModel(robot, "local", "energy").residual(good.q, good.tip_force)  # re-evaluated independently
-    assert np.linalg.norm(R[4:]) / stiffness_scale(robot) < 1e-10
+    assert np.linalg.norm(R[4:]) / robot.stiffness_scale < 1e-10
     assert np.allclose(good.tau_b, [-R[0], -R[1], R[2], R[3]])
     again = ctr_fmu.forward(robot, TABLE2_Q_B, good.tip_force, guess=good.q_s)
     assert again.converged and again.load_factor == 1.0 and again.last_good is None

@@ -13,7 +13,7 @@ from ..model.conventions import check_method
 from ..model.robot import Robot, validate_q_b
 from ..statics.equilibrium import Equilibrium
 from ..statics.forward import forward
-from ..statics.solve import TOL, gravity_key, make_equilibrium, static_model, stiffness_scale
+from ..statics.solve import TOL, gravity_key, make_equilibrium, static_model
 from .lm import CARRIED_ITERATIONS, CARRIED_RATIO, COARSE_STEP, EXACT_MISFIT, TRACK_ITERATIONS, solve_lm, track_lm
 from .multistart import multistart
 from .readings import checked_reading_std
@@ -65,10 +65,10 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
                "(a spurious local minimum, a wrong reading_std, or unmodelled loads)")
     q = np.concatenate([q_b, q_s])
     ev = fit.evaluation if fit.evaluation is not None else model.evaluate(q, F)
-    shape_norm = float(np.linalg.norm(ev.R[model.n_act:])) / stiffness_scale(robot)
+    shape_norm = float(np.linalg.norm(ev.R[model.n_act:])) / robot.stiffness_scale
     converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
     square = method == "summed" and square_summed(robot)
-    shape_jac = None if A is None else (A[:-3, :-3] * stiffness_scale(robot) if square else A[model.n_act:])
+    shape_jac = None if A is None else (A[:-3, :-3] * robot.stiffness_scale if square else A[model.n_act:])
     eq = make_equilibrium(model, q_b, q_s, F, ev, converged, shape_norm, it, msg, shape_jac)
     if alternatives:
         msg += (f"; {len(alternatives)} other force(s) explain the readings within {CONSISTENCY_LIMIT:g} reading_std:"

@@ -13,7 +13,7 @@ from scipy.linalg.lapack import dgetrf as _getrf
 
 from .._kernels.residual import Evaluation
 from .._kernels.warm import SETTLED, STOPPED, track_readings
-from ..statics.solve import solve_shape, stiffness_scale
+from ..statics.solve import solve_shape
 from .readings import linearise, measured, reading_rows, reading_target, signs
 from .result import FitResult
 
@@ -69,7 +69,7 @@ def track_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter: int = TRACK_ITE
     R, frames, traj, ws = model.buffers
     B = np.empty((model.nq, 3))
     try:
-        status, it, energy = track_readings(q, F, A, lu, piv, weights, target, rcond, stiffness_scale(model.robot), tol,
+        status, it, energy = track_readings(q, F, A, lu, piv, weights, target, rcond, model.robot.stiffness_scale, tol,
                                             STEP_TOL, noise_step, EXACT_MISFIT, max_iter, max_ratio, model.spatial,
                                             model.gravity, model.variant_energy, a.ip, a.fp, R, frames, traj, B, ws)
     except np.linalg.LinAlgError:
@@ -102,7 +102,7 @@ def solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, time_
     (:func:`~ctr_fmu.estimation.readings.measured`).
     """
     t0 = time.perf_counter()
-    EI = stiffness_scale(model.robot)
+    EI = model.robot.stiffness_scale
     meas = measured(method, tau_b, sigma)
     P = reading_rows(method, sigma)
     nb = model.n_act

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..statics import newton
-from ..statics.solve import broyden_kernel, stiffness_scale
+from ..statics.solve import broyden_kernel
 from .readings import measured, reading_rows, reading_target
 from .result import FitResult
 
@@ -17,7 +17,7 @@ __all__ = ["solve_summed"]
 
 def solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -> FitResult:
     """Newton's method on the square friction-free system of two tubes (n shape rows + 3 summed readings)."""
-    EI = stiffness_scale(model.robot)
+    EI = model.robot.stiffness_scale
     meas = measured("summed", tau_b, sigma)
     P = reading_rows("summed", sigma)
     nb = model.n_act

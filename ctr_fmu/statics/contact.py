@@ -21,7 +21,7 @@ from ..model.robot import Robot, validate_q_b
 from . import newton
 from .equilibrium import Equilibrium
 from .forward import forward
-from .solve import TOL, gravity_key, make_equilibrium, static_model, stiffness_scale
+from .solve import TOL, gravity_key, make_equilibrium, static_model
 
 __all__ = ["contact_stiffness_margin", "forward_in_contact", "sphere_force_jacobian", "tip_compliance"]
 
@@ -84,7 +84,7 @@ def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = 
     check_solver_limits(tol, max_iter, max_time)
     model = static_model(robot, "spatial", variant, gravity_key(gravity))  # compiles first if need be
     deadline = time.perf_counter() + max_time
-    EI = stiffness_scale(robot)
+    EI = robot.stiffness_scale
     nb = model.n_act
     n = model.nq - nb
     if guess is not None:

@@ -31,7 +31,7 @@ import numpy as np
 from ..errors import InvalidInputError, check_vector
 from ..model.robot import MIN_GUIDE_SECTION, check_sections
 from .equilibrium import Equilibrium
-from .solve import TOL, equilibrium_from, solve_shape, stiffness_scale
+from .solve import TOL, equilibrium_from, solve_shape
 from .stiffness import Stiffness, insertions, material_stiffness, stiffness
 
 __all__ = ["FOLD_RATIO", "PathResult", "SNAP_PUSH", "path_arrays", "track"]
@@ -100,7 +100,7 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     path by continuation (module docstring), on the static model ``model``. Returns a
     :class:`PathResult`; the path stops at the first snap, infeasible state or solver failure."""
     robot = model.robot
-    scale = stiffness_scale(robot)
+    scale = robot.stiffness_scale
     n_pts = path.shape[0]
 
     def at(s):  # q_b, force and their derivatives d/ds at path parameter s (N > 1)

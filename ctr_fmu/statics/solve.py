@@ -17,8 +17,7 @@ from . import newton
 from .equilibrium import Equilibrium
 from .warmup import ensure_compiled
 
-__all__ = ["TOL", "broyden_kernel", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model",
-           "stiffness_scale"]
+__all__ = ["TOL", "broyden_kernel", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model"]
 
 TOL = 1e-10  # shape-row residual / (EI1 + ... + EIN)
 
@@ -39,18 +38,13 @@ def gravity_key(gravity) -> tuple | None:
     return None if not g.any() else tuple(g.tolist())
 
 
-def stiffness_scale(robot: Robot) -> float:
-    """``EI1 + ... + EIN`` (N m^2), the scale of the shape rows (:attr:`Robot.stiffness_scale`)."""
-    return robot.stiffness_scale
-
-
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
                 max_iter: int = 50, max_time: float = 30.0, time_limit=None) -> newton.NewtonResult:
     """Newton solve of the n shape rows at fixed ``q_b`` and load (no ramping), from ``x0``
     (``time_limit``: see :func:`ctr_fmu.statics.newton.solve`)."""
     cols = model.shape_cols
     nb = model.n_act
-    scale = stiffness_scale(model.robot)
+    scale = model.robot.stiffness_scale
     done = 0
     if jacobian is not None:
         fast = _broyden_shape(model, q_b, force, x0, jacobian, load_scale, scale, tol, max_iter)

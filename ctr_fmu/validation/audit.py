@@ -28,7 +28,6 @@ from ..statics.accuracy import DiscretisationError, discretisation_error
 from ..statics.equilibrium import Equilibrium
 from ..statics.forward import forward
 from ..statics.inverse import POSITION_TOL, SECTION_MARGIN
-from ..statics.solve import stiffness_scale
 
 __all__ = ["Audit", "BALANCE_ATOL", "Check", "MISFIT_ATOL", "SAME_STATE", "SHAPE_TOL", "TIP_ATOL",
            "audit_equilibrium", "audit_estimate", "audit_inverse", "fresh_model", "reading_misfit"]
@@ -112,7 +111,7 @@ def audit_equilibrium(eq: Equilibrium) -> Audit:
     ev = model.evaluate(eq.q, eq.tip_force)
     R = ev.R
     n = eq.robot.n_tubes
-    shape = float(np.linalg.norm(R[2 * n:])) / stiffness_scale(eq.robot)
+    shape = float(np.linalg.norm(R[2 * n:])) / eq.robot.stiffness_scale
     tau = np.concatenate([-R[:n], R[n:2 * n]])
     tau_err = float(np.max(np.abs(eq.tau_b - tau) / (TAU_ATOL + TAU_RTOL * np.abs(tau))))
     tip = ev.g_tip[:3, 3]
