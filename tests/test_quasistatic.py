@@ -108,6 +108,28 @@ def test_solver_failure_is_reported_with_its_residual(robot):
     assert res.stopped_at == 1 and res.last_good_parameter == 0.0
 
 
+def test_max_time_bounds_the_whole_path_not_each_solve(robot, monkeypatch):
+    """``track``'s ``max_time`` is a deadline for the whole call: no substep starts after it (it
+    used to be each Newton solve's budget, and the compiled warm solves never look at the clock,
+    so a path given 1 us ran to its end, and forward's rotation from the alignment, handed the
+    last microseconds of a 1 ms budget, took a second)."""
+    from ctr_fmu.statics import quasistatic
+    from ctr_fmu.statics.solve import static_model
+
+    path = _rotation(1.0, 6)
+    start = ctr_fmu.forward(robot, path[0], np.zeros(3))
+    model = static_model(robot, "local", "energy", None)
+    solves = []
+    solve_shape = quasistatic.solve_shape
+    monkeypatch.setattr(quasistatic, "solve_shape", lambda *a, **k: solves.append(k["max_time"]) or solve_shape(*a, **k))
+    full = quasistatic.track(model, path, np.zeros((6, 3)), start)
+    assert full.completed and len(solves) >= 5 and max(solves) <= 30.0
+    solves.clear()
+    res = quasistatic.track(model, path, np.zeros((6, 3)), start, max_time=1e-6, time_limit=0.5)
+    assert not res.completed and res.reason == "solver failure" and solves == []
+    assert "time limit of 0.5 s reached at path parameter 0 " in res.message and res.stopped_at == 1
+
+
 def test_malformed_path_is_rejected(robot):
     with pytest.raises(ctr_fmu.InvalidInputError, match="q_b_path"):
         follow(robot, [0.04, 0.08, 0.0, 0.0])

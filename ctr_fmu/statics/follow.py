@@ -4,6 +4,8 @@
 
 from __future__ import annotations
 
+import time
+
 from .._kernels.layout import check_gvs_robot
 from ..errors import InvalidInputError
 from ..model.robot import MIN_GUIDE_SECTION, Robot, check_sections
@@ -22,8 +24,9 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
 
     The first point is solved by :func:`~ctr_fmu.statics.forward.forward` (from ``guess`` if given), the
     rest by :func:`~ctr_fmu.statics.quasistatic.track`. Returns a :class:`PathResult`; the path stops at the
-    first snap, infeasible state or solver failure, never silently.
+    first snap, infeasible state or solver failure, never silently. ``max_time`` (s) bounds the whole call.
     """
+    t0 = time.perf_counter()
     check_gvs_robot(robot)
     path, forces = path_arrays(q_b_path, tip_force, robot.n_tubes)
     model = static_model(robot, frame, variant, gravity_key(gravity))
@@ -35,4 +38,5 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
     start = forward(robot, path[0], forces[0], frame=frame, variant=variant, gravity=gravity, guess=guess,
                     tol=tol, max_time=max_time)
     return track(model, path, forces, start, min_section=min_section, min_substep=min_substep,
-                 max_correction=max_correction, tol=tol, max_iter=max_iter, max_time=max_time)
+                 max_correction=max_correction, tol=tol, max_iter=max_iter,
+                 max_time=max(max_time - (time.perf_counter() - t0), 1e-9))

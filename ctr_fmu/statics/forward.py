@@ -130,7 +130,7 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         unloaded = static_model(robot, frame, variant, None)
         at_start = forward(robot, start, np.zeros(3), frame=frame, variant=variant, tol=tol, max_time=remaining())
         return track(unloaded, np.array([start, q_b]), np.zeros((2, 3)), at_start, tol=tol, max_iter=max_iter,
-                     max_time=remaining())
+                     max_time=remaining(), time_limit=max_time)
 
     result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, rotate), 0.0, None
     if result.converged:

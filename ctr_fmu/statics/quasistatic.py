@@ -20,10 +20,15 @@ substep shorter than ``min_substep`` ends the path:
 * ``"solver failure"``: Newton fails on a branch that is not near a fold;
 * ``"infeasible"``: the next state leaves the feasible set or has a section shorter than
   ``min_section`` (the message names the field and its valid range).
+
+The path also ends, as a ``"solver failure"`` naming the limit, when its time is up: ``max_time``
+bounds the whole call (every Newton solve gets what is left, and no substep starts after the
+deadline).
 """
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -95,10 +100,18 @@ def path_arrays(q_b_path, tip_force, n_tubes: int = 2) -> tuple[np.ndarray, np.n
 
 def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
           min_section: float = MIN_GUIDE_SECTION, min_substep: float = 1.0 / 1024, max_correction: float = 0.5,
-          tol: float = TOL, max_iter: int = 30, max_time: float = 30.0) -> PathResult:
+          tol: float = TOL, max_iter: int = 30, max_time: float = 30.0, time_limit: float | None = None) -> PathResult:
     """Continue the equilibrium ``start`` (at ``path[0]`` under ``forces[0]``) along the rest of the
     path by continuation (module docstring), on the static model ``model``. Returns a
-    :class:`PathResult`; the path stops at the first snap, infeasible state or solver failure."""
+    :class:`PathResult`; the path stops at the first snap, infeasible state or solver failure, or
+    when ``max_time`` (s, for the whole call) is up; ``time_limit`` is the limit its message then
+    names (default ``max_time``; a caller's own limit, when it hands on the time it has left)."""
+    deadline = time.perf_counter() + max_time
+    limit = max_time if time_limit is None else time_limit
+
+    def left():
+        return max(deadline - time.perf_counter(), 1e-9)
+
     robot = model.robot
     scale = robot.stiffness_scale
     n_pts = path.shape[0]
@@ -125,6 +138,9 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     h = 1.0
     for k in range(1, n_pts):
         while s < k:
+            if time.perf_counter() > deadline:
+                return done("solver failure", f"time limit of {limit:g} s reached at path parameter {s:.6g} "
+                            f"(between points {k - 1} and {k})", k)
             t = min(float(k), s + h)
             _, _, dq_b, dF = at(s)
             q_t, F_t, _, _ = at(t)
@@ -136,7 +152,8 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                     continue
                 return done("infeasible", f"stopped before leaving the feasible set: {e}", k, e)
             x_pred = cur.q_s + (t - s) * _tangent(model, cur, cur_jac, dq_b, dF)
-            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=max_time)
+            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=left(),
+                            time_limit=limit)
             trial = trial_jac = trial_st = None
             verdict = "newton failed"
             if r.converged:
@@ -167,7 +184,7 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                 return done("solver failure", f"Newton failed at path parameter {t:.6g} (between points {k - 1} "
                             f"and {k}) with residual {r.norm:.3g} ({r.message}); the branch is not near a fold "
                             f"(stiffness ratio {cur_st.singular_ratio:.3g})", k)
-            after = _after_snap(model, cur, cur_st, q_t, F_t, scale, tol, max_iter, max_time)
+            after = _after_snap(model, cur, cur_st, q_t, F_t, scale, tol, max_iter, left, limit)
             where = "" if fold is None else f", fold estimated at path parameter {fold:.6g}"
             jumped = ("" if after is None else f"; after_snap holds an equilibrium past the fold (the tip moves by "
                       f"{1e3 * np.linalg.norm(after.tip_position - cur.tip_position):.3g} mm)")
@@ -179,13 +196,14 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     return done("completed", f"followed all {n_pts} points", None)
 
 
-def _after_snap(model, cur, cur_st, q_b, F, scale, tol, max_iter, max_time):
+def _after_snap(model, cur, cur_st, q_b, F, scale, tol, max_iter, left, limit):
     """The equilibrium past the fold: Newton from the last good state pushed along its softest
-    mode by ``delta`` (``M``-norm, rad) of either sign; the first one found that is not soft."""
+    mode by ``delta`` (``M``-norm, rad) of either sign; the first one found that is not soft.
+    ``left()`` is the time left of the path's ``max_time``, ``limit`` the limit a timeout names."""
     for delta in SNAP_PUSH:
         for sign in (1.0, -1.0):
             x0 = cur.q_s + sign * delta * np.sqrt(scale) * cur_st.mode
-            r = solve_shape(model, q_b, F, x0, None, tol=tol, max_iter=max_iter, max_time=max_time)
+            r = solve_shape(model, q_b, F, x0, None, tol=tol, max_iter=max_iter, max_time=left(), time_limit=limit)
             if r.converged:
                 eq = equilibrium_from(model, q_b, F, r, r.iterations)
                 st = stiffness(eq)
