@@ -13,6 +13,7 @@ started. Concurrent FMU builds of one copy wait for each other (``ctr_fmu.cosim.
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -81,7 +82,8 @@ class BackgroundJob:
         self.log = folder / f"{name}.log"
         with open(self.log, "w") as log:
             self.process = subprocess.Popen([sys.executable, "-c", f"import sys; sys.path.insert(0, {str(TESTS)!r}); "
-                                             + script], stdout=log, stderr=subprocess.STDOUT, cwd=folder)
+                                             + script], stdout=log, stderr=subprocess.STDOUT, cwd=folder,
+                                            start_new_session=True)  # its own process group: stop() ends its children too
 
     def wait_for(self, result: Path, timeout: float = 3600.0) -> Path:
         """``result`` once its marker exists; fails with the job's log if the job ended without it."""
@@ -92,6 +94,15 @@ class BackgroundJob:
                                                      f"{self.log.read_text()[-4000:]}"
             time.sleep(0.5)
         return result
+
+    def stop(self) -> None:
+        """End the job and every process it started, if it is still running."""
+        if self.process.poll() is None:
+            try:
+                os.killpg(self.process.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.process.wait()
 
 
 TESTS = Path(__file__).resolve().parent
@@ -119,9 +130,8 @@ def pytest_collection_finish(session):
 
 def pytest_sessionfinish(session):
     for name, entry in list(_JOBS.items()):
-        if name != "folder" and entry[0].process.poll() is None:
-            entry[0].process.kill()
-            entry[0].process.wait()
+        if name != "folder":
+            entry[0].stop()
     if "folder" in _JOBS:
         shutil.rmtree(_JOBS.pop("folder"), ignore_errors=True)
     _JOBS.clear()
