@@ -107,6 +107,7 @@ class BackgroundJob:
 
 TESTS = Path(__file__).resolve().parent
 _JOBS: dict = {}  # name -> (BackgroundJob, its results by name)
+_FOLDERS: list = []  # the jobs' working directories, removed at the session's end
 
 
 def pytest_collection_finish(session):
@@ -115,7 +116,7 @@ def pytest_collection_finish(session):
         return
     needed = set().union(*(getattr(item, "fixturenames", ()) for item in session.items))
     folder = Path(tempfile.mkdtemp(prefix="ctr-fmu-test-jobs-"))
-    _JOBS["folder"] = folder
+    _FOLDERS.append(folder)
     if needed & {"fmu_dir", "fmu3_dir", "bare_python"}:
         results = {"fmu_dir": folder / "fmus", "fmu3_dir": folder / "fmus3", "bare_python": folder / "venv"}
         script = (f"import conftest; conftest.prepare_fmus({str(results['fmu_dir'])!r}, "
@@ -129,12 +130,11 @@ def pytest_collection_finish(session):
 
 
 def pytest_sessionfinish(session):
-    for name, entry in list(_JOBS.items()):
-        if name != "folder":
-            entry[0].stop()
-    if "folder" in _JOBS:
-        shutil.rmtree(_JOBS.pop("folder"), ignore_errors=True)
+    for job, _ in _JOBS.values():
+        job.stop()
     _JOBS.clear()
+    while _FOLDERS:
+        shutil.rmtree(_FOLDERS.pop(), ignore_errors=True)
 
 
 def background_result(job: str, result: str):

@@ -21,7 +21,7 @@ from ..model.robot import Robot, validate_q_b
 from . import newton
 from .equilibrium import Equilibrium
 from .forward import forward
-from .solve import TOL, gravity_key, make_equilibrium, static_model
+from .solve import TOL, gravity_key, make_equilibrium, static_model, time_left
 
 __all__ = ["contact_stiffness_margin", "forward_in_contact", "sphere_force_jacobian", "tip_compliance"]
 
@@ -112,7 +112,7 @@ def forward_in_contact(robot: Robot, q_b, sphere, *, guess=None, variant: str = 
             return np.block([[A / EI, B / EI], [-dF @ Jr, np.eye(3)]])
 
         return newton.solve(fun, jac, y_init, scale=1.0, tol=tol, max_iter=max_iter,
-                            max_time=max(deadline - time.perf_counter(), 1e-9), time_limit=max_time)
+                            max_time=time_left(deadline), time_limit=max_time)
 
     r = solve(1.0, y0)
     total = r.iterations

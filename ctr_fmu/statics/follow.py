@@ -11,7 +11,7 @@ from ..errors import InvalidInputError
 from ..model.robot import MIN_GUIDE_SECTION, Robot, check_sections
 from .forward import forward
 from .quasistatic import PathResult, path_arrays, track
-from .solve import TOL, gravity_key, static_model
+from .solve import TOL, gravity_key, static_model, time_left
 
 __all__ = ["follow"]
 
@@ -26,7 +26,7 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
     rest by :func:`~ctr_fmu.statics.quasistatic.track`. Returns a :class:`PathResult`; the path stops at the
     first snap, infeasible state or solver failure, never silently. ``max_time`` (s) bounds the whole call.
     """
-    t0 = time.perf_counter()
+    deadline = time.perf_counter() + max_time
     check_gvs_robot(robot)
     path, forces = path_arrays(q_b_path, tip_force, robot.n_tubes)
     model = static_model(robot, frame, variant, gravity_key(gravity))
@@ -39,4 +39,4 @@ def follow(robot: Robot, q_b_path, tip_force=(0.0, 0.0, 0.0), *, frame: str = "l
                     tol=tol, max_time=max_time)
     return track(model, path, forces, start, min_section=min_section, min_substep=min_substep,
                  max_correction=max_correction, tol=tol, max_iter=max_iter,
-                 max_time=max(max_time - (time.perf_counter() - t0), 1e-9))
+                 max_time=time_left(deadline), time_limit=max_time)

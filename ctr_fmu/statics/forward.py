@@ -20,7 +20,7 @@ from ..model.robot import Robot, validate_q_b
 from . import newton
 from .equilibrium import Equilibrium
 from .quasistatic import track
-from .solve import TOL, equilibrium_from, gravity_key, solve_shape, static_model
+from .solve import TOL, equilibrium_from, gravity_key, solve_shape, static_model, time_left
 
 __all__ = ["MIN_RAMP_STEP", "aligned", "forward", "unloaded_guess"]
 
@@ -108,11 +108,8 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     total = {"it": 0}
     deadline = time.perf_counter() + max_time  # for the whole call: every solve gets what is left
 
-    def remaining():
-        return max(deadline - time.perf_counter(), 1e-9)
-
     def attempt(lam, x0, B, at=q_b):
-        r = solve_shape(model, at, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=remaining(),
+        r = solve_shape(model, at, force, x0, B, load_scale=lam, tol=tol, max_iter=max_iter, max_time=time_left(deadline),
                         time_limit=max_time)
         total["it"] += r.iterations
         return r
@@ -128,9 +125,9 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
         return equilibrium_from(model, q_b, force, result, total["it"])
     def rotate(start):  # the unloaded state reached from the alignment ``start``, by continuation
         unloaded = static_model(robot, frame, variant, None)
-        at_start = forward(robot, start, np.zeros(3), frame=frame, variant=variant, tol=tol, max_time=remaining())
+        at_start = forward(robot, start, np.zeros(3), frame=frame, variant=variant, tol=tol, max_time=time_left(deadline))
         return track(unloaded, np.array([start, q_b]), np.zeros((2, 3)), at_start, tol=tol, max_iter=max_iter,
-                     max_time=remaining(), time_limit=max_time)
+                     max_time=time_left(deadline), time_limit=max_time)
 
     result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, rotate), 0.0, None
     if result.converged:

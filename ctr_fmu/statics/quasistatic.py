@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InvalidInputError, check_vector
 from ..model.robot import MIN_GUIDE_SECTION, check_sections
 from .equilibrium import Equilibrium
-from .solve import TOL, equilibrium_from, solve_shape
+from .solve import TOL, equilibrium_from, solve_shape, time_left
 from .stiffness import Stiffness, insertions, material_stiffness, stiffness
 
 __all__ = ["FOLD_RATIO", "PathResult", "SNAP_PUSH", "path_arrays", "track"]
@@ -109,9 +109,6 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     deadline = time.perf_counter() + max_time
     limit = max_time if time_limit is None else time_limit
 
-    def left():
-        return max(deadline - time.perf_counter(), 1e-9)
-
     robot = model.robot
     scale = robot.stiffness_scale
     n_pts = path.shape[0]
@@ -152,7 +149,7 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                     continue
                 return done("infeasible", f"stopped before leaving the feasible set: {e}", k, e)
             x_pred = cur.q_s + (t - s) * _tangent(model, cur, cur_jac, dq_b, dF)
-            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=left(),
+            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=time_left(deadline),
                             time_limit=limit)
             trial = trial_jac = trial_st = None
             verdict = "newton failed"
@@ -184,7 +181,7 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                 return done("solver failure", f"Newton failed at path parameter {t:.6g} (between points {k - 1} "
                             f"and {k}) with residual {r.norm:.3g} ({r.message}); the branch is not near a fold "
                             f"(stiffness ratio {cur_st.singular_ratio:.3g})", k)
-            after = _after_snap(model, cur, cur_st, q_t, F_t, scale, tol, max_iter, left, limit)
+            after = _after_snap(model, cur, cur_st, q_t, F_t, scale, tol, max_iter, deadline, limit)
             where = "" if fold is None else f", fold estimated at path parameter {fold:.6g}"
             jumped = ("" if after is None else f"; after_snap holds an equilibrium past the fold (the tip moves by "
                       f"{1e3 * np.linalg.norm(after.tip_position - cur.tip_position):.3g} mm)")
@@ -196,14 +193,14 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
     return done("completed", f"followed all {n_pts} points", None)
 
 
-def _after_snap(model, cur, cur_st, q_b, F, scale, tol, max_iter, left, limit):
+def _after_snap(model, cur, cur_st, q_b, F, scale, tol, max_iter, deadline, limit):
     """The equilibrium past the fold: Newton from the last good state pushed along its softest
     mode by ``delta`` (``M``-norm, rad) of either sign; the first one found that is not soft.
-    ``left()`` is the time left of the path's ``max_time``, ``limit`` the limit a timeout names."""
+    ``deadline`` is the path's (a ``time.perf_counter()`` reading), ``limit`` the limit a timeout names."""
     for delta in SNAP_PUSH:
         for sign in (1.0, -1.0):
             x0 = cur.q_s + sign * delta * np.sqrt(scale) * cur_st.mode
-            r = solve_shape(model, q_b, F, x0, None, tol=tol, max_iter=max_iter, max_time=left(), time_limit=limit)
+            r = solve_shape(model, q_b, F, x0, None, tol=tol, max_iter=max_iter, max_time=time_left(deadline), time_limit=limit)
             if r.converged:
                 eq = equilibrium_from(model, q_b, F, r, r.iterations)
                 st = stiffness(eq)

@@ -4,6 +4,7 @@ Newton solve of the shape rows at fixed base kinematics (seed eq. 13, docs/model
 
 from __future__ import annotations
 
+import time
 from functools import lru_cache
 
 import numpy as np
@@ -17,7 +18,8 @@ from . import newton
 from .equilibrium import Equilibrium
 from .warmup import ensure_compiled
 
-__all__ = ["TOL", "broyden_kernel", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model"]
+__all__ = ["TOL", "broyden_kernel", "equilibrium_from", "gravity_key", "make_equilibrium", "solve_shape", "static_model",
+           "time_left"]
 
 TOL = 1e-10  # shape-row residual / (EI1 + ... + EIN)
 
@@ -36,6 +38,13 @@ def gravity_key(gravity) -> tuple | None:
         return None
     g = check_vector("gravity", gravity, 3)
     return None if not g.any() else tuple(g.tolist())
+
+
+def time_left(deadline: float) -> float:
+    """Seconds left until ``deadline`` (a ``time.perf_counter()`` reading), at least 1e-9: the
+    ``max_time`` a solver hands to the solves it makes, so that its own ``max_time`` bounds the
+    whole call."""
+    return max(deadline - time.perf_counter(), 1e-9)
 
 
 def solve_shape(model: StaticModel, q_b, force, x0, jacobian=None, *, load_scale: float = 1.0, tol: float = TOL,
