@@ -246,6 +246,9 @@ def test_every_vector_argument_is_checked(robot, unloaded, where, corruption):
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, reading_std=[0.01, 0.0, 1e-4, 1e-4]), "reading_std[1]"),
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, guess="last"), "guess"),
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, method="summed"), "guess"),  # needs a warm start
+    (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, guess=eq, check_uniqueness=True), "check_uniqueness"),
+    (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, guess=eq, method="summed", check_uniqueness=True),
+     "check_uniqueness"),
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, guess=eq, tol=math.nan), "tol"),
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, tol=-1.0), "tol"),
     (lambda r, eq: ctr_fmu.estimate(r, TABLE2_Q_B, eq.tau_b, max_iter=0), "max_iter"),

@@ -60,8 +60,10 @@ def test_a_wrong_estimate_is_unflagged_wrong(robot, loaded):
     assert "equilibrium carries the estimated force" in audit_estimate(wrong_force, loaded.tau_b).failed[0]
     other_readings = loaded.tau_b + [0.1, 0, 0, 0]  # 10 reading_std away from what the estimate explains
     assert any(f.startswith("readings explained") for f in audit_estimate(est, other_readings).failed)
-    # a claim of uniqueness far from the truth
-    assert any(f.startswith("a unique") for f in audit_estimate(est, loaded.tau_b, true_force=-FORCE).failed)
+    # a claim of uniqueness (every start ran, no other force found) far from the truth
+    claimed = replace(est, search_complete=True, alternatives=())
+    assert any(f.startswith("a unique") for f in audit_estimate(claimed, loaded.tau_b, true_force=-FORCE).failed)
+    assert not audit_estimate(replace(claimed, search_complete=False), loaded.tau_b, true_force=-FORCE).failed
     assert _classified(est, lambda e: audit_estimate(e, other_readings)) == "unflagged_wrong"
 
 

@@ -85,17 +85,65 @@ def _rotated_precurved_robot():
 ROTATED = (_rotated_precurved_robot(), np.array([0.03125, 0.0625, 1.0, 1.0]), np.array([0.0, 0.0, 1.0]), "local")
 
 
+def _two_solution_robot():
+    """Found by this test (session 8): a precurved outer tube (-2 s 1/m) over a straight inner
+    one under a 1 N follower load along the tip's axis. A stable equilibrium under 0.98 N in
+    another direction explains the readings exactly as well, and the first start fits it."""
+    pc = ctr_fmu.Precurvature
+    outer = ctr_fmu.Tube("outer", 0.125, 0.0008, 0.001, 40e9, 40e9 / 2.6, 6450.0, pc((0.0, -2.0), 0.0, 1.0))
+    inner = ctr_fmu.Tube("inner", 0.25, 0.0, 0.000784972480302376, 40e9, 40e9 / 2.6, 6450.0, pc((0.0, 0.0), 0.0, 0.0))
+    grid = ctr_fmu.Discretisation(basis="monomial", basis_order=(1, 1, 1, 1))  # the default grid: steps (4, 6, 24, 12)
+    return ctr_fmu.Robot(tubes=(outer, inner), discretisation=grid)
+
+
+TWO_SOLUTIONS = (_two_solution_robot(), np.array([0.0625, 0.09375, 0.0, 0.0]), np.array([0.0, 0.0, -1.0]), "local")
+
+
 @SETTINGS
 @given(states())
 @example(state=(_planar_robot(), np.array([0.01, 0.015, 0.0, 0.0]), np.array([-0.6382011151096858, 0.0, 0.0]), "spatial"))
 @example(state=ROTATED)
+@example(state=TWO_SOLUTIONS)
 def test_estimation_round_trip_or_honest_failure(state):
+    """The default cold estimate explains the readings; it claims uniqueness only where it
+    searched (then the audit holds it to the true force)."""
     robot, q_b, force, frame = state
     eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
     if not eq.converged:
         return
     est = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame, max_time=30.0)
     _assert_ok(audit_estimate(est, eq.tau_b, true_force=force))
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # every start: 1-5 s each
+@given(states())
+@example(state=ROTATED)
+@example(state=TWO_SOLUTIONS)
+def test_an_estimate_that_searched_every_start_is_unique_only_if_it_is_the_true_force(state):
+    robot, q_b, force, frame = state
+    eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
+    if not eq.converged:
+        return
+    t0 = time.perf_counter()
+    est = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame, max_time=30.0, check_uniqueness=True)
+    assert est.search_complete or time.perf_counter() - t0 >= 30.0
+    _assert_ok(audit_estimate(est, eq.tau_b, true_force=force))
+    if est.converged and est.unique is False:  # the true force is the estimate or one of the others
+        found = [est.tip_force, *est.alternatives]
+        assert min(np.abs(f - force).max() for f in found) < 1e-3 + 3.0 * float(est.std.max())
+
+
+def test_a_second_stable_solution_is_reported_only_when_searched_for():
+    """TWO_SOLUTIONS: the first start fits 0.98 N in another direction exactly. The default
+    estimate stops there and does not call it unique; every start finds the true 1 N as well."""
+    robot, q_b, force, frame = TWO_SOLUTIONS
+    eq = ctr_fmu.forward(robot, q_b, force, frame=frame)
+    first = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame)
+    assert first.converged and first.unique is None and not first.search_complete
+    assert np.linalg.norm(first.tip_force - force) > 1.0
+    full = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame, check_uniqueness=True)
+    assert full.converged and full.unique is False and full.search_complete
+    assert min(np.abs(f - force).max() for f in [full.tip_force, *full.alternatives]) < 1e-6
 
 
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])

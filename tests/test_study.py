@@ -29,6 +29,22 @@ def test_estimate_command_json(robot, capsys):
     out = json.loads(capsys.readouterr().out)
     assert code == 0 and out["converged"]
     assert np.allclose(out["tip_force_N"], [0.3, -0.2, 0.4], atol=1e-6)
+    assert out["unique"] is None and out["alternative_tip_forces_N"] == []  # stopped at the first exact fit
+
+
+def test_estimate_command_checks_uniqueness_when_asked(robot, capsys):
+    """Every start runs: at 0.01 N of reading noise another force (0.34, 2.77, 0.41 N, 1.3
+    reading_std from the readings) explains these readings too."""
+    from ctr_fmu import estimate, forward
+
+    eq = forward(robot, TABLE2_Q_B, [0.3, -0.2, 0.4])
+    est = estimate(robot, TABLE2_Q_B, eq.tau_b, check_uniqueness=True)
+    assert est.unique is False and len(est.alternatives) == 1
+    tau = [repr(float(v)) for v in eq.tau_b]
+    assert main(["estimate", "--check-uniqueness", "--tau-b", *tau]) == 0
+    assert "unique no (1 other force(s) fit)" in capsys.readouterr().out
+    assert main(["estimate", "--tau-b", *tau]) == 0
+    assert "unique not checked (--check-uniqueness)" in capsys.readouterr().out
 
 
 def test_estimate_command_rejects_bad_readings(capsys):

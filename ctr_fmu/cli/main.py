@@ -138,7 +138,8 @@ def cmd_estimate(args):
     if tau.size != 2 * robot.n_tubes:
         raise InvalidInputError("--tau-b", tau.size, f"{2 * robot.n_tubes} values (tau_D1..tau_DN N, tau_a1..tau_aN N m)")
     est = estimate(robot, _q_b(args, robot), tau, method=args.method, frame=args.frame, variant=args.variant,
-                   reading_std=None if args.noise_n is None else _study_std(args, robot.n_tubes))
+                   reading_std=None if args.noise_n is None else _study_std(args, robot.n_tubes),
+                   check_uniqueness=args.check_uniqueness)
     if args.json:
         print(json.dumps(est.to_dict(), indent=2))
     else:
@@ -149,7 +150,9 @@ def cmd_estimate(args):
             print(f"F_{name}  [N]      {f: .6f}  +- {sd:.2e}")
         x, y, z = est.equilibrium.tip_position * 1e3
         print(f"tip     [mm]   ({x:.4f}, {y:.4f}, {z:.4f})")
-        print(f"observable     {est.observable} (condition number {est.condition_number:.3g}), unique {est.unique}")
+        unique = {True: "yes", False: f"no ({len(est.alternatives)} other force(s) fit)",
+                  None: "not checked (--check-uniqueness)"}[est.unique]
+        print(f"observable     {est.observable} (condition number {est.condition_number:.3g}), unique {unique}")
     return 0 if est.converged else 1
 
 
@@ -167,7 +170,8 @@ def cmd_estimate_study(args):
     q_b = TABLE2_Q_B if args.d_mm is None else _q_b(args)
     t0 = time.perf_counter()
     run = partial(run_study, robot, q_b, samples=args.samples, seed=args.seed, force_range=args.force_range_n,
-                  frame=args.frame, noise_n=args.noise_n, lever_arm=args.lever_arm_mm * 1e-3)
+                  frame=args.frame, noise_n=args.noise_n, lever_arm=args.lever_arm_mm * 1e-3,
+                  check_uniqueness=args.check_uniqueness)
     if args.scheduler is not None:
         with scheduler_executor(args.scheduler) as executor:
             study = run(executor=executor)
@@ -280,6 +284,8 @@ def build_parser():
     p.add_argument("--variant", choices=("energy", "projection"), default="energy")
     p.add_argument("--noise-n", type=float, default=None, help="reading noise std on the forces (N)")
     p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
+    p.add_argument("--check-uniqueness", action="store_true",
+                   help="run every start of the cold search, so that `unique` says whether another force fits (10-50x slower)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_estimate)
 
@@ -293,6 +299,8 @@ def build_parser():
     p.add_argument("--frame", choices=("local", "spatial"), default="local")
     p.add_argument("--noise-n", type=float, default=0.0, help="Gaussian reading noise on the forces (N)")
     p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
+    p.add_argument("--check-uniqueness", action="store_true",
+                   help="run every start of the cold search, so that `unique` says whether another force fits (10-50x slower)")
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",

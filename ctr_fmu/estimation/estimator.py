@@ -31,14 +31,17 @@ def square_summed(robot: Robot) -> bool:
 
 def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "local", variant: str = "energy",
              guess=None, reading_std=None, gravity=None, tol: float = TOL, max_iter: int = 100,
-             max_time: float = 30.0) -> Estimate:
+             max_time: float = 30.0, check_uniqueness: bool = False) -> Estimate:
     """Estimate the tip force (in ``frame``) and the shape from ``q_b`` and ``tau_b`` (SI units).
 
     ``tau_b = [tau_D1..tau_DN N, tau_a1..tau_aN N m]`` (2N readings) with the sign conventions of
     :class:`~ctr_fmu.statics.equilibrium.Equilibrium`. ``guess`` (a previous :class:`Estimate` or an
     :class:`Equilibrium`) warm-starts the solve and is required by ``method="summed"``.
     ``reading_std`` (2N values, default 0.01 N and 1e-4 N m) weights the readings and sets the
-    reported covariance.
+    reported covariance. A cold ``lm`` estimate stops at its first exact, stable fit unless
+    ``check_uniqueness``: then every start runs (10-50 times the time), and ``Estimate.unique``
+    says whether another force explains the readings (docs/estimation.md "What the readings can
+    tell").
     """
     check_method(method)
     check_solver_limits(tol, max_iter, max_time)
@@ -46,15 +49,19 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
     check_gvs_robot(robot)
     tau_b = check_vector("tau_b", tau_b, 2 * robot.n_tubes)
     sigma = checked_reading_std(reading_std, robot.n_tubes)
+    if check_uniqueness and (guess is not None or method != "lm"):
+        raise InvalidInputError("check_uniqueness", check_uniqueness,
+                                "False unless the estimate is cold (guess=None) with method='lm'")
     model = static_model(robot, frame, variant, gravity_key(gravity))
     q_s, F, A = initial_state(robot, q_b, guess, model, method)
-    alternatives = []
+    alternatives, complete = [], False
     if method == "summed" and not square_summed(robot):
         fit = solve_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time, method="summed")
     elif method == "summed":
         fit = solve_summed(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
     elif guess is None:
-        fit, alternatives = multistart(model, q_b, q_s, tau_b, sigma, tol, max_iter, max_time)
+        fit, alternatives, complete = multistart(model, q_b, q_s, tau_b, sigma, tol, max_iter, max_time,
+                                                 every_start=check_uniqueness)
     else:
         fit = warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time)
     q_s, F, A, converged, norm, it, msg = (fit.q_s, fit.tip_force, fit.jacobian, fit.converged, fit.misfit,
@@ -75,7 +82,7 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
                 " not unique at this noise level")
     return Estimate(tip_force=F.copy(), frame=frame, method=method, equilibrium=eq, converged=converged,
                     residual_norm=float(norm), iterations=int(it), reading_std=sigma, message=msg, jacobian=A,
-                    alternatives=tuple(np.array(a) for a in alternatives))
+                    alternatives=tuple(np.array(a) for a in alternatives), search_complete=complete)
 
 
 def warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -> FitResult:

@@ -36,7 +36,8 @@ def statically_stable(model, q_b, fit: FitResult) -> bool:
     return bool(np.linalg.eigvals(J).real.min() > -STABILITY_MARGIN * np.abs(J).max())
 
 
-def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple[FitResult, list[np.ndarray]]:
+def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time,
+               every_start: bool = False) -> tuple[FitResult, list[np.ndarray], bool]:
     """Cold start: Levenberg-Marquardt from the unloaded state, then (until one fits the readings
     exactly) from equilibria loaded along the readings' weakest force direction, along every
     direction by ``MULTISTART_NEAR`` and along the two stronger ones by ``MULTISTART_FAR``; the
@@ -56,20 +57,27 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
     noise-free readings exactly with an unstable equilibrium under another force (found by the
     property tests: 4.7 N instead of 1 N, and a stable one under 15.9 N). A start that converges to
     an unstable equilibrium says that the readings have several solutions: every start runs then,
-    even after an exact fit, and of several exact fits the least force wins. An exact stable fit
-    found first still ends the search (running every start costs 10-20 times a cold estimate
-    under forces of a few N), so a second stable solution that no unstable one betrays is not
-    looked for (docs/estimation.md). Returns the best stable solution and the forces of the other
-    consistent stable ones.
+    even after an exact fit, and of several exact fits the least force wins. Otherwise an exact
+    stable fit ends the search unless ``every_start`` (running every start costs 10-50 times a cold
+    estimate), so a second stable solution that no unstable one betrays is then not looked for: the
+    property tests found a two-tube robot under a 1 N follower load whose readings a stable 0.98 N
+    load in another direction fits exactly (docs/estimation.md "What the readings can tell").
+
+    Returns the best stable solution, the forces of the other consistent stable ones, and whether
+    every start ran (the search for other solutions is then complete; it is not when the search
+    stopped at an exact fit or the time limit cut it short).
     """
     t0 = time.perf_counter()
     directions = np.linalg.svd(sensitivity(model, np.concatenate([q_b, q_s0]), np.zeros(3), "lm", sigma))[2]
     starts = ([np.zeros(3)] + [c * directions[-1] for c in MULTISTART_FORCES]
               + [c * v for v in directions for c in (-MULTISTART_NEAR, MULTISTART_NEAR)]
               + [c * v for v in directions[:2] for c in (-MULTISTART_FAR, MULTISTART_FAR)])
-    results, total, multiple = [], 0, False
+    results, total, multiple, ran = [], 0, False, 0
     with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
         for k, F0 in enumerate(starts):
+            if time.perf_counter() - t0 >= max_time:
+                break
+            ran += 1
             budget = max_iter if k == 0 else min(max_iter, MULTISTART_ITERATIONS)
             r = solve_from(model, q_b, q_s0, F0, tau_b, sigma, tol, budget, max_time - (time.perf_counter() - t0),
                            max_time)
@@ -79,8 +87,9 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
             stable = r.converged and statically_stable(model, q_b, r)
             results.append((r, stable))
             multiple |= r.converged and not stable  # several equilibria: search every start for the stable ones
-            if stable and r.misfit <= EXACT_FIT and not multiple:
+            if stable and r.misfit <= EXACT_FIT and not (multiple or every_start):
                 break
+    complete = ran == len(starts) and time.perf_counter() - t0 < max_time  # no start cut short by the limit
     good = [r for r, stable in results if stable]
     if not good:
         unstable = [r for r, _ in results if r.converged]
@@ -92,7 +101,7 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
             best = (min((r for r, _ in results), key=lambda r: r.misfit) if results
                     else FitResult(q_s0, np.zeros(3), None, False, np.inf, 0, f"time limit of {max_time:g} s reached"))
             message = f"no start converged: {best.message}"
-        return replace(best, converged=False, iterations=total, message=message), []
+        return replace(best, converged=False, iterations=total, message=message), [], complete
     exact = [r for r in good if r.misfit <= EXACT_FIT]  # several exact fits: the least force (the nearest to unloaded)
     best = min(exact, key=lambda r: np.linalg.norm(r.tip_force)) if exact else min(good, key=lambda r: r.misfit)
     others = []  # the other consistent forces, each once (several starts may reach the same one)
@@ -100,7 +109,7 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time) -> tuple
         if r.misfit <= CONSISTENCY_LIMIT and all(np.linalg.norm(r.tip_force - f) > 1e-3 * (1.0 + np.linalg.norm(f))
                                                  for f in [best.tip_force, *others]):
             others.append(r.tip_force)
-    return replace(best, iterations=total), others
+    return replace(best, iterations=total), others, complete
 
 
 def solve_from(model, q_b, q_s0, F0, tau_b, sigma, tol, max_iter, left, time_limit=None) -> FitResult | None:

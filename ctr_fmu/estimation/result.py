@@ -59,11 +59,19 @@ class Estimate:
     message: str = ""
     jacobian: np.ndarray = field(default=None, repr=False)
     alternatives: tuple = ()
+    search_complete: bool = False
 
     @property
-    def unique(self) -> bool:
-        """False when a cold estimate found other forces that fit the readings within noise."""
-        return not self.alternatives
+    def unique(self) -> bool | None:
+        """Whether the tip force is the only stable one that explains the readings within
+        ``CONSISTENCY_LIMIT`` reading_std, as far as the cold search tells (docs/estimation.md "What
+        the readings can tell"): ``False`` when it found other forces (``alternatives``); ``True``
+        when every start ran (``search_complete``) and found none; ``None`` when nothing was looked
+        for: a warm estimate, or a cold one that stopped at its first exact fit (pass
+        ``check_uniqueness=True`` to :func:`~ctr_fmu.estimation.estimator.estimate`)."""
+        if self.alternatives:
+            return False
+        return True if self.search_complete else None
 
     @cached_property
     def sensitivity(self) -> np.ndarray:
@@ -110,6 +118,8 @@ class Estimate:
             "converged": bool(self.converged),
             "residual_norm": self.residual_norm,
             "iterations": int(self.iterations),
+            "unique": self.unique,
+            "alternative_tip_forces_N": [a.tolist() for a in self.alternatives],
         }
         if not self.converged:
             d["message"] = self.message

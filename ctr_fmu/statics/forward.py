@@ -19,6 +19,7 @@ from ..errors import check_solver_limits, check_vector
 from ..model.robot import Robot, validate_q_b
 from . import newton
 from .equilibrium import Equilibrium
+from .guide import relax_guide_torsion
 from .quasistatic import track
 from .solve import TOL, equilibrium_from, gravity_key, solve_shape, static_model, time_left
 
@@ -132,6 +133,8 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     result, lam, good = _unloaded_state(robot, q_b, attempt, exact_jacobian, rotate), 0.0, None
     if result.converged:
         result, lam, good = _ramp(attempt, result, exact_jacobian)
+    if result.converged:
+        result = _settled_guide(robot, q_b, result, attempt)
     eq = equilibrium_from(model, q_b, force, result, total["it"])
     if result.converged:
         return eq
@@ -168,6 +171,18 @@ def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, rotate) -> newto
         return r
     r.message = f"unloaded state: {r.message}; rotating the bases from their torsion-free alignment: {path.message}"
     return r
+
+
+def _settled_guide(robot: Robot, q_b, result, attempt) -> newton.NewtonResult:
+    """The converged end of a continuation with the guide's torsion at its exact minimiser
+    (:func:`~ctr_fmu.statics.guide.relax_guide_torsion`), the drift of ill-conditioned guide blocks
+    removed; a Newton solve from there settles the rest. ``result`` itself where it needs nothing
+    or the solve does not converge."""
+    x = relax_guide_torsion(robot, np.concatenate([q_b, result.x]))[len(q_b):]
+    if np.array_equal(x, result.x):
+        return result
+    settled = attempt(1.0, x, result.jacobian)
+    return settled if settled.converged else result
 
 
 def _unstable(H: np.ndarray) -> bool:

@@ -172,6 +172,8 @@ def audit_estimate(est: Estimate, readings, true_force=None) -> Audit:
         misfit = float(np.linalg.norm((fwd.tau_b - np.asarray(readings, dtype=float)) / est.reading_std))
         checks.append(Check("cold forward solve at the estimated force explains the readings (reading_std)",
                             misfit, allowed))
+    if true_force is not None and est.unique is None:
+        notes.append("uniqueness not checked (the search stopped at its first exact fit): the true force is not compared")
     if true_force is not None and est.unique and est.observable:
         checks.append(Check("a unique, observable estimate matches the true force (N)",
                             float(np.abs(est.tip_force - np.asarray(true_force, dtype=float)).max()),

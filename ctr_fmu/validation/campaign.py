@@ -13,7 +13,7 @@ Legendre basis of order 1..6 in every section, on the order's default grid), in 
 * ``forward`` at ``q_b`` under the force;
 * ``discretisation_error`` of that equilibrium (refined by one basis order), audited against a
   solve refined once more;
-* ``estimate`` (``method="lm"``, cold) from that equilibrium's base loads;
+* ``estimate`` (``method="lm"``, cold, every start: ``check_uniqueness``) from that equilibrium's base loads;
 * ``forward`` at a second random ``q_b`` of the same robot under the same force, whose tip is a
   reachable target, and ``inverse_kinematics`` to it from the first equilibrium;
 
@@ -34,6 +34,7 @@ import time
 import traceback
 from concurrent.futures import Executor, ProcessPoolExecutor
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from math import pi
 
 import numpy as np
@@ -207,7 +208,9 @@ def run_case(seed: int, index: int) -> CaseResult:
         _, rec = classify("discretisation_error", lambda: discretisation_error(eq, max_time=FORWARD_MAX_TIME),
                           lambda err: audit_discretisation_error(err, eq))
         calls.append(rec)
-        _, rec = classify("estimate", lambda: estimate(robot, q_b, eq.tau_b, frame=frame, max_time=ESTIMATE_MAX_TIME),
+        cold_estimate = partial(estimate, robot, q_b, eq.tau_b, frame=frame, max_time=ESTIMATE_MAX_TIME,
+                                check_uniqueness=True)  # every start: the audit compares a unique one with the truth
+        _, rec = classify("estimate", cold_estimate,
                           lambda est: audit_estimate(est, eq.tau_b, true_force=force))
         calls.append(rec)
     eq2, rec = classify("forward", lambda: forward(robot, q_b2, force, frame=frame, max_time=FORWARD_MAX_TIME),

@@ -37,7 +37,7 @@ class SampleResult:
     estimated_tip: np.ndarray
     forward_converged: bool
     converged: bool
-    unique: bool
+    unique: bool | None  # Estimate.unique: None where the search stopped at its first exact fit
     seconds: float
     message: str
 
@@ -51,7 +51,7 @@ class SampleResult:
 
 
 def run_sample(robot: Robot, index: int, q_b, force, frame: str, noise_n: float, lever_arm: float,
-               seed: int) -> SampleResult:
+               seed: int, check_uniqueness: bool = False) -> SampleResult:
     """Forward-solve under ``force`` (load ramping), then estimate cold ("lm") from the (noisy) base
     loads."""
     eq = forward(robot, q_b, force, frame=frame)
@@ -63,7 +63,7 @@ def run_sample(robot: Robot, index: int, q_b, force, frame: str, noise_n: float,
     if noise_n > 0:
         tau += np.random.default_rng([seed, index]).normal(size=4) * sigma
     t0 = time.perf_counter()
-    est = estimate(robot, q_b, tau, frame=frame, reading_std=sigma)
+    est = estimate(robot, q_b, tau, frame=frame, reading_std=sigma, check_uniqueness=check_uniqueness)
     dt = time.perf_counter() - t0
     return SampleResult(index, np.asarray(force), est.tip_force, est.std if est.converged else nan3,
                         eq.tip_position, est.equilibrium.tip_position, True, est.converged, est.unique, dt, est.message)
@@ -89,15 +89,16 @@ def random_forces(samples: int, seed: int, force_range: float) -> np.ndarray:
 
 def run_study(robot: Robot, q_b, *, samples: int = 50, seed: int = 0, force_range: float = 5.0,
               frame: str = "local", noise_n: float = 0.0, lever_arm: float = LEVER_ARM,
-              executor: Executor | None = None, progress: bool = True) -> StudyResult:
-    """Run the study; ``executor`` defaults to a process pool over the machine's cores."""
+              executor: Executor | None = None, progress: bool = True, check_uniqueness: bool = False) -> StudyResult:
+    """Run the study; ``executor`` defaults to a process pool over the machine's cores;
+    ``check_uniqueness`` runs every start of each cold estimate (``estimate``'s option)."""
     forces = random_forces(samples, seed, force_range)
     own = executor is None
     if own:
         executor = ProcessPoolExecutor(max_workers=os.cpu_count() or 1)
     try:
-        futures = [executor.submit(run_sample, robot, k, np.asarray(q_b), f, frame, noise_n, lever_arm, seed)
-                   for k, f in enumerate(forces)]
+        futures = [executor.submit(run_sample, robot, k, np.asarray(q_b), f, frame, noise_n, lever_arm, seed,
+                                   check_uniqueness) for k, f in enumerate(forces)]
         results = []
         for done, fut in enumerate(as_completed(futures), 1):
             results.append(fut.result())
@@ -130,7 +131,8 @@ def report(study: StudyResult) -> str:
     n = len(study.samples)
     unique = [s for s in ok if s.unique]
     lines.append(f"converged: {study.converged}/{n} (forward failures: {sum(not s.forward_converged for s in study.samples)}, "
-                 f"not unique within the reading noise: {len(ok) - len(unique)})")
+                 f"not unique within the reading noise: {sum(s.unique is False for s in ok)}, "
+                 f"uniqueness not checked: {sum(s.unique is None for s in ok)})")
     for label, group in (("all converged", ok), ("unique", unique)):
         if not group:
             continue
