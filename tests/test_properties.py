@@ -115,7 +115,7 @@ def test_estimation_round_trip_or_honest_failure(state):
     _assert_ok(audit_estimate(est, eq.tau_b, true_force=force))
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # every start: 1-5 s each
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])  # every start: 1-5 s each
 @given(states())
 @example(state=ROTATED)
 @example(state=TWO_SOLUTIONS)

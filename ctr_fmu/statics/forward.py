@@ -23,9 +23,10 @@ from .guide import relax_guide_torsion
 from .quasistatic import track
 from .solve import TOL, equilibrium_from, gravity_key, solve_shape, static_model, time_left
 
-__all__ = ["MIN_RAMP_STEP", "aligned", "forward", "unloaded_guess"]
+__all__ = ["MIN_RAMP_STEP", "SETTLED", "aligned", "forward", "unloaded_guess"]
 
 MIN_RAMP_STEP = 1.0 / 4096
+SETTLED = 1e-12  # relative change of the shape coordinates below which the guide's torsion is at its minimiser
 
 
 def _fit(robot: Robot, block: int, X: np.ndarray, w: np.ndarray, target: np.ndarray) -> np.ndarray:
@@ -176,10 +177,10 @@ def _unloaded_state(robot: Robot, q_b, attempt, exact_jacobian, rotate) -> newto
 def _settled_guide(robot: Robot, q_b, result, attempt) -> newton.NewtonResult:
     """The converged end of a continuation with the guide's torsion at its exact minimiser
     (:func:`~ctr_fmu.statics.guide.relax_guide_torsion`), the drift of ill-conditioned guide blocks
-    removed; a Newton solve from there settles the rest. ``result`` itself where it needs nothing
-    or the solve does not converge."""
+    removed; a Newton solve from there settles the rest. ``result`` itself where the minimiser is
+    already there (to ``SETTLED`` relative: a well-conditioned guide) or the solve does not converge."""
     x = relax_guide_torsion(robot, np.concatenate([q_b, result.x]))[len(q_b):]
-    if np.array_equal(x, result.x):
+    if np.abs(x - result.x).max() <= SETTLED * (1.0 + np.abs(result.x).max()):
         return result
     settled = attempt(1.0, x, result.jacobian)
     return settled if settled.converged else result
