@@ -128,9 +128,19 @@ def test_an_estimate_that_searched_every_start_is_unique_only_if_it_is_the_true_
     est = ctr_fmu.estimate(robot, q_b, eq.tau_b, frame=frame, max_time=30.0, check_uniqueness=True)
     assert est.search_complete or time.perf_counter() - t0 >= 30.0
     _assert_ok(audit_estimate(est, eq.tau_b, true_force=force))
-    if est.converged and est.unique is False:  # the true force is the estimate or one of the others
+    if est.converged and est.unique is False and _stable(robot, q_b, eq):  # the true force is among those found
         found = [est.tip_force, *est.alternatives]
         assert min(np.abs(f - force).max() for f in found) < 1e-3 + 3.0 * float(est.std.max())
+
+
+def _stable(robot, q_b, eq):
+    """Whether the true equilibrium is one the estimator may return (a stable one)."""
+    from ctr_fmu.estimation.multistart import statically_stable
+    from ctr_fmu.estimation.result import FitResult
+    from ctr_fmu.statics.solve import static_model
+
+    model = static_model(robot, eq.frame, eq.variant, None)
+    return statically_stable(model, q_b, FitResult(eq.q_s, eq.tip_force, None, True, 0.0, 0, ""))
 
 
 def test_a_second_stable_solution_is_reported_only_when_searched_for():
