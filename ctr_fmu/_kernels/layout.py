@@ -112,6 +112,13 @@ def section_ends(n: int, s: int, lengths) -> tuple[np.ndarray, np.ndarray]:
     return a, e
 
 
+def section_interval(n: int, s: int, lengths, D) -> tuple[float, float]:
+    """The spatial ends of section s at the insertions ``D`` (m): :func:`section_ends` evaluated."""
+    a, e = section_ends(n, s, lengths)
+    D = np.asarray(D, dtype=float)
+    return float(a[0] + a[1:] @ D), float(e[0] + e[1:] @ D)
+
+
 class _Angle:
     """A relative twist angle as ``sum_j c_j aj + sum sign Psi_block(X) . q_block`` with X affine in D."""
 
@@ -249,9 +256,7 @@ def model_arrays(robot: Robot) -> ModelArrays:
         _affine(fp, FP_SEC + 2 * AFF * s, xa)
         _affine(fp, FP_SEC + 2 * AFF * s + AFF, xb)
     for b, (_, s, t, _) in enumerate(blocks):
-        xa, xb = section_ends(n, s, lengths)
-        lo = xa[0] + xa[1:] @ d_nom + d_nom[t]
-        hi = xb[0] + xb[1:] @ d_nom + d_nom[t]
+        lo, hi = (x + d_nom[t] for x in section_interval(n, s, lengths, d_nom))
         fp[FP_C + b] = 0.5 * (lo + hi)
         fp[FP_S + b] = max(0.5 * (hi - lo), MIN_SCALE)
     for j, tube in enumerate(robot.tubes):

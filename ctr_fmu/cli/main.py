@@ -38,6 +38,11 @@ def _robot(args):
     return robot
 
 
+def _add_uniqueness_arg(p):
+    p.add_argument("--check-uniqueness", action="store_true",
+                   help="run every start of the cold search, so that `unique` says whether another force fits (10-50x slower)")
+
+
 def _add_robot_args(p):
     p.add_argument("--robot", default=str(DEFAULT_ROBOT), help="robot description file (TOML)")
     p.add_argument("--basis-order", type=int, default=None, help="strain-basis order of every section")
@@ -284,8 +289,7 @@ def build_parser():
     p.add_argument("--variant", choices=("energy", "projection"), default="energy")
     p.add_argument("--noise-n", type=float, default=None, help="reading noise std on the forces (N)")
     p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
-    p.add_argument("--check-uniqueness", action="store_true",
-                   help="run every start of the cold search, so that `unique` says whether another force fits (10-50x slower)")
+    _add_uniqueness_arg(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_estimate)
 
@@ -299,8 +303,7 @@ def build_parser():
     p.add_argument("--frame", choices=("local", "spatial"), default="local")
     p.add_argument("--noise-n", type=float, default=0.0, help="Gaussian reading noise on the forces (N)")
     p.add_argument("--lever-arm-mm", type=float, default=10.0, help="torque noise = force noise x lever arm")
-    p.add_argument("--check-uniqueness", action="store_true",
-                   help="run every start of the cold search, so that `unique` says whether another force fits (10-50x slower)")
+    _add_uniqueness_arg(p)
     where = p.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=0, help="0: a process pool over all cores; 1: in-process")
     where.add_argument("--scheduler", default=None, metavar="ADDRESS",

@@ -72,12 +72,9 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time,
     starts = ([np.zeros(3)] + [c * directions[-1] for c in MULTISTART_FORCES]
               + [c * v for v in directions for c in (-MULTISTART_NEAR, MULTISTART_NEAR)]
               + [c * v for v in directions[:2] for c in (-MULTISTART_FAR, MULTISTART_FAR)])
-    results, total, multiple, ran = [], 0, False, 0
+    results, total, multiple, complete = [], 0, False, False
     with np.errstate(over="ignore", invalid="ignore"):  # a start may diverge: it is then discarded
         for k, F0 in enumerate(starts):
-            if time.perf_counter() - t0 >= max_time:
-                break
-            ran += 1
             budget = max_iter if k == 0 else min(max_iter, MULTISTART_ITERATIONS)
             r = solve_from(model, q_b, q_s0, F0, tau_b, sigma, tol, budget, max_time - (time.perf_counter() - t0),
                            max_time)
@@ -89,7 +86,8 @@ def multistart(model, q_b, q_s0, tau_b, sigma, tol, max_iter, max_time,
             multiple |= r.converged and not stable  # several equilibria: search every start for the stable ones
             if stable and r.misfit <= EXACT_FIT and not (multiple or every_start):
                 break
-    complete = ran == len(starts) and time.perf_counter() - t0 < max_time  # no start cut short by the limit
+        else:  # every start ran, unless the limit cut some short (solve_from skips them then)
+            complete = time.perf_counter() - t0 < max_time
     good = [r for r, stable in results if stable]
     if not good:
         unstable = [r for r, _ in results if r.converged]

@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 from .._kernels.bases import evaluate as evaluate_basis
-from .._kernels.layout import FP_C, FP_S, model_arrays, section_ends
+from .._kernels.layout import FP_C, FP_S, model_arrays, section_interval
 from ..errors import check_solver_limits, check_vector
 from ..model.robot import Robot, validate_q_b
 from . import newton
@@ -56,7 +56,7 @@ def unloaded_guess(robot: Robot, q_b: np.ndarray) -> np.ndarray:
         first_block.setdefault(sec, blk)
     for sec in range(n, 2 * n):
         p = sec - n  # the backbone, 0-based
-        start, end = (c[0] + c[1:] @ D for c in section_ends(n, sec, lengths))
+        start, end = section_interval(n, sec, lengths, D)
         x = 0.5 * (end - start) * (gx + 1.0) + start  # spatial arc length from the orifice
         w = 0.5 * (end - start) * gw
         stiff = [robot.tubes[t].bending_stiffness for t in range(p, n)]

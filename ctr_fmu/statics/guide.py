@@ -24,7 +24,7 @@ import numpy as np
 from numpy.polynomial import legendre
 
 from .._kernels.bases import evaluate as evaluate_basis
-from .._kernels.layout import FP_C, FP_S, block_table, model_arrays, section_ends
+from .._kernels.layout import FP_C, FP_S, block_table, model_arrays, section_interval
 from .._kernels.strain import GAUSS
 
 __all__ = ["relax_guide_torsion"]
@@ -41,25 +41,26 @@ def relax_guide_torsion(robot, q: np.ndarray) -> np.ndarray:
     n = robot.n_tubes
     D = q[:n]
     lengths = [t.length for t in robot.tubes]
-    table = block_table(n)
-    for s in range(n):
-        p, steps = disc.basis_order[s], disc.steps[s]
-        start, end = (c[0] + c[1:] @ D for c in section_ends(n, s, lengths))
-        x = None if p <= EXACT_ORDER else _gauss_points(start, end, steps)
-        rho = None if x is None else _least_norm_unit_field(x, start, end, p, steps)
-        for b, (_, section, t, _) in enumerate(table):
-            if section != s:
-                continue
-            sl = a.block_slices[b]
-            c, l = a.fp[FP_C + b], a.fp[FP_S + b]
-            anti = evaluate_basis(disc.basis, np.array([start, end]) + D[t], c, l, p)[3]
-            theta = (anti[1] - anti[0]) @ q[sl]
-            if rho is None:  # the constant theta / length: phi_0 = 1 in every family
-                q[sl] = 0.0
-                q[sl.start] = theta / (end - start)
-            else:
-                V = evaluate_basis(disc.basis, x + D[t], c, l, p)[0]
-                q[sl] = np.linalg.lstsq(V, theta * rho, rcond=None)[0]
+    rho, section = None, -1
+    for b, (_, s, t, _) in enumerate(block_table(n)):
+        if s >= n:  # the guide's sections come first in q
+            break
+        p = disc.basis_order[s]
+        if s != section:  # the section's ends, and rho where it is not the constant
+            section = s
+            start, end = section_interval(n, s, lengths, D)
+            x = None if p <= EXACT_ORDER else _gauss_points(start, end, disc.steps[s])
+            rho = None if x is None else _least_norm_unit_field(x, start, end, p, disc.steps[s])
+        sl = a.block_slices[b]
+        c, l = a.fp[FP_C + b], a.fp[FP_S + b]
+        anti = evaluate_basis(disc.basis, np.array([start, end]) + D[t], c, l, p)[3]
+        theta = (anti[1] - anti[0]) @ q[sl]
+        if rho is None:  # the constant theta / length: phi_0 = 1 in every family
+            q[sl] = 0.0
+            q[sl.start] = theta / (end - start)
+        else:
+            V = evaluate_basis(disc.basis, x + D[t], c, l, p)[0]
+            q[sl] = np.linalg.lstsq(V, theta * rho, rcond=None)[0]
     return q
 
 
