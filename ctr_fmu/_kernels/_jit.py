@@ -21,12 +21,6 @@ import os
 from pathlib import Path
 
 STAMP = "kernel-sources.nbstamp"
-# The floating-point licence of the derivative kernels (tangent.py, elastic_tangent.py): fused
-# multiply-adds and reassociation (which let LLVM vectorise their column loops and reductions),
-# signed zeros and reciprocals. Not "nnan"/"ninf": the Jacobian's overflow check needs NaN and inf
-# to propagate. Their results move at round-off only (the complex-step oracle tests hold them to
-# 1e-9); the residual and everything it feeds keep IEEE semantics.
-DERIVATIVE_FASTMATH = ("contract", "reassoc", "nsz", "arcp")
 
 
 def drop_stale_cache(folder: Path = Path(__file__).resolve().parent) -> bool:
@@ -80,8 +74,3 @@ else:
 
     JIT = True
     drop_stale_cache()
-
-
-def derivative_njit(fn=None, **kw):
-    """:func:`njit` with the derivative kernels' floating-point licence, ``DERIVATIVE_FASTMATH``."""
-    return njit(fn, fastmath=set(DERIVATIVE_FASTMATH), **kw)

@@ -21,7 +21,7 @@ the angle (:func:`~ctr_fmu._kernels.strain.angle_hessian`).
 import numpy as np
 
 from ..model.robot import MAX_PRECURVATURE_TERMS
-from ._jit import derivative_njit
+from ._jit import njit
 from .layout import (
     FP_EI,
     FP_GJ,
@@ -49,7 +49,7 @@ N_GRAD = 32
 NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * 9  # >= N + (N + 2) m_max + N - 1: a section's local columns
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def precurvature_second(fp, tube, X):
     """``(d^2 k_y/dX^2, d^2 k_z/dX^2)`` of ``tube``'s precurvature (layout.precurvature's k'')."""
     base = FP_PC + PC_STRIDE * tube
@@ -66,7 +66,7 @@ def precurvature_second(fp, tube, X):
     return -fp[base + 2] * ddk, fp[base + 1] * ddk
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _strain_gradient(out, loc, q, ip, b, mode, m, vec, dvec, rate, n):
     """Value ``vec . q_b[mode]`` of a strain at a moving material point (``rate[j] = dX/dD_j``) and
     its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j`` on the D
@@ -79,7 +79,7 @@ def _strain_gradient(out, loc, q, ip, b, mode, m, vec, dvec, rate, n):
     return mode_value(q, ip, b, mode, m, vec)
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate):
     """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``
     (``rate`` zero beyond the D columns)."""
@@ -91,7 +91,7 @@ def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate):
             dKl[r, j] += v * gs[j] + e * rate[j]
 
 
-@derivative_njit
+@njit
 def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, gstq, th0, stq):
     """dK/dq of section s's terms of :func:`~ctr_fmu._kernels.elastic._section` (module docstring)."""
     n = ip[IP_NT]
@@ -296,7 +296,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
             angle_hessian(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], stq[t], dK, work2)
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _grid_tangent(dKl, n, nl, dw, rate, w, e, de, ge, gde):
     """Derivative of the energy variant's ``K[D_j] += dw_j e + w de dX/dD_j`` (``dw_j = 1/2 dh/dD_j``)."""
     for j in range(n):
@@ -308,7 +308,7 @@ def _grid_tangent(dKl, n, nl, dw, rate, w, e, de, ge, gde):
             dKl[j, i] += b * de * dw[i]
 
 
-@derivative_njit
+@njit
 def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, G, dKl, gstq, th0, stq):
     """Fill ``dK`` (nq x nq, zeroed here) with dK/dq of :func:`~ctr_fmu._kernels.elastic.elastic_force`.
 

@@ -39,7 +39,7 @@ round-off. The angles' second derivatives come from the angle table
 
 import numpy as np
 
-from ._jit import derivative_njit
+from ._jit import njit
 from .elastic_tangent import N_GRAD, NL_ELASTIC, elastic_jacobian
 from .kinematics import (
     TR_DXA,
@@ -91,13 +91,13 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
             np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_MAX)))
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _glob(l, off, n):
     """Global column of local column l of a step (0..n-1: D1..DN, n + t: the block's t-th)."""
     return l if l < n else off + l - n
 
 
-@derivative_njit
+@njit
 def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
     """``G = dOm/dq`` of one Zanna-Magnus step of exterior section s (backbone p) on its local
     columns (module docstring); ``fa``/``fb`` are the Gauss points' fractions of the section."""
@@ -133,7 +133,7 @@ def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
             G[a, col] += 0.5 * h * (va + vb)
 
 
-@derivative_njit
+@njit
 def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis, lams):
     """The grid recursion of exterior section s in the split form ``J_k = Phi_k J_0 + Lam_k``
     (docs/model.md §4.3): ``Phi_{k+1} = Ad_k Phi_k`` (6 x 6, ``Phi_0 = I``) carries the section's
@@ -186,7 +186,7 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis
             JN[r, _glob(l, off, n)] += LN[r, l]
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _ad_rows(om, X, out, n):
     """``out[:, :n] = ad_om X[:, :n]``, ``ad_om = [[w^, 0], [v^, w^]]``."""
     w0, w1, w2, v0, v1, v2 = om[0], om[1], om[2], om[3], om[4], om[5]
@@ -199,7 +199,7 @@ def _ad_rows(om, X, out, n):
         out[5, l] = w0 * X[4, l] - w1 * X[3, l] + v0 * X[1, l] - v1 * X[0, l]
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _tangent_apply(om, a1, a2, a3, a4, G, L, TG, Y, Tm, Z, nl):
     """``TG = T(om) G`` and ``Y = TG + L`` on nl columns, with ``T = I + a1 A + a2 A^2 + a3 A^3 + a4 A^4``
     (``A = ad_om``) formed once as its blocks ``[[T_w, 0], [T_vw, T_w]]``: its first three columns
@@ -240,7 +240,7 @@ def _tangent_apply(om, a1, a2, a3, a4, G, L, TG, Y, Tm, Z, nl):
 
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _ad_inverse_exp_rows(Rs, p, X, out, n):
     """``out[:, :n] = Ad_{exp(-Om)} X[:, :n]``: ``[w; v] -> [R^T w; R^T (v - p x w)]`` (R row-major in Rs)."""
     R00, R01, R02, R10, R11, R12, R20, R21, R22 = Rs[0], Rs[1], Rs[2], Rs[3], Rs[4], Rs[5], Rs[6], Rs[7], Rs[8]
@@ -258,7 +258,7 @@ def _ad_inverse_exp_rows(Rs, p, X, out, n):
         out[5, j] = R02 * u0 + R12 * u1 + R22 * u2
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _body_wrench(g, Ls, out):
     """``out = Ad_g^T Ls = [R^T (m - r x f); R^T f]``: a spatial wrench in the frame g."""
     m0 = Ls[0] - (g[1, 3] * Ls[5] - g[2, 3] * Ls[4])
@@ -269,7 +269,7 @@ def _body_wrench(g, Ls, out):
         out[3 + a] = g[0, a] * Ls[3] + g[1, a] * Ls[4] + g[2, a] * Ls[5]
 
 
-@derivative_njit
+@njit
 def _wrench_tangent_axial(g, J, mu, dLs, dmu):
     """Row 0 of ``dmu = ad^T_{J dq} mu + Ad_g^T dLs`` (the axial moment's derivative, 1 x nq), with
     ``ad_x^T mu = [mu_w x k + mu_v x v; mu_v x k]`` for ``x = [k; v]``."""
@@ -286,14 +286,14 @@ def _wrench_tangent_axial(g, J, mu, dLs, dmu):
                      + u1 * J[5, j] - u2 * J[4, j])
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _rotate(g, x0, x1, x2):
     """``R x`` for the rotation block ``R`` of the frame g."""
     return (g[0, 0] * x0 + g[0, 1] * x1 + g[0, 2] * x2, g[1, 0] * x0 + g[1, 1] * x1 + g[1, 2] * x2,
             g[2, 0] * x0 + g[2, 1] * x1 + g[2, 2] * x2)
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _add_point_wrench(g, F0, F1, F2, Ls):
     """``Ls += [r x F; F]``: a force F (spatial) at the frame g's origin r."""
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
@@ -305,7 +305,7 @@ def _add_point_wrench(g, F0, F1, F2, Ls):
     Ls[5] += F2
 
 
-@derivative_njit
+@njit
 def _point_force_tangent(g, J, F, dF_body, Ls, dLs, dr):
     """Add a force ``F`` (spatial) at the frame g's origin: ``Ls += [r x F; F]``, and
     ``dLs += [dr x F + r x dF; dF]`` with ``dr = R J^v`` and ``dF = R (J^w x dF_body)``
@@ -334,7 +334,7 @@ def _point_force_tangent(g, J, F, dF_body, Ls, dLs, dr):
             dLs[5, j] += e2
 
 
-@derivative_njit
+@njit
 def _node_gravity_tangent(g, J, grav, sw, h, fp, s, N, n, Ls, dLs, dr, jac, v):
     """Node load ``F = sw h a_g`` (sw: Simpson weight times mass per length) and the grid-motion
     rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` of :func:`~ctr_fmu._kernels.kinematics._node_gravity`, differentiated."""
@@ -352,7 +352,7 @@ def _node_gravity_tangent(g, J, grav, sw, h, fp, s, N, n, Ls, dLs, dr, jac, v):
             jac[col, j] -= sd * (grav[0] * dr[0, j] + grav[1] * dr[1, j] + grav[2] * dr[2, j])
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _adt_axpy(om, y, coef, mu, out, z):
     """``out = coef mu + ad_om^T y`` (``out`` may be ``y``)."""
     ad_transpose(om, y, z)
@@ -360,7 +360,7 @@ def _adt_axpy(om, y, coef, mu, out, z):
         out[r] = coef * mu[r] + z[r]
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _add_b_matrix(y, M):
     """``M += B(y)``, the matrix of ``delta -> ad_delta^T y = [y_w x d_w + y_v x d_v; y_v x d_w]``."""
     for blk in range(3):  # (rows, cols, source) blocks: (w, w, y_w), (w, v, y_v), (v, w, y_v)
@@ -375,7 +375,7 @@ def _add_b_matrix(y, M):
         M[ro + 2, co + 1] += y[so + 0]
 
 
-@derivative_njit
+@njit
 def _tangent_transpose_derivative(om, mu, Dm, v):
     """``Dm = d(T(om)^T mu)/d om`` (6 x 6) at fixed mu, from the Horner form
     ``T^T mu = mu + A y1``, ``y1 = a1 mu + A y2``, ``y2 = a2 mu + A y3``, ``y3 = a3 mu + A y4``,
@@ -416,7 +416,7 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
             Dm[r, s] += 2.0 * cv[r] * om[s]
 
 
-@derivative_njit
+@njit
 def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work):
     """``H = d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
 
@@ -509,7 +509,7 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
             H[l, j] = val
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _step_wrench_rows(TG, mu, g, nl, A, B):
     """The rows of a step's term ``(T G)^T dmu``, ``dmu = C(mu) J + Ad_g^T dLs``, as two (nl x 6)
     factors: ``A = (T G)^T C(mu)`` (``C(mu) x = ad_x^T mu``) acting on the node Jacobian, and
@@ -537,7 +537,7 @@ def _step_wrench_rows(TG, mu, g, nl, A, B):
         B[l, 5] = r0 * a1 - r1 * a0 + g[2, 0] * t3 + g[2, 1] * t4 + g[2, 2] * t5
 
 
-@derivative_njit(inline="always")
+@njit(inline="always")
 def _accumulate_factor(X, Phi, Lam, W, H, nl, nc):
     """``W += X Phi`` (nl x 6) and ``H[:, :nc] += X Lam`` (local columns): a factor ``X`` applied to
     ``Phi J_0 + Lam``."""
@@ -549,7 +549,7 @@ def _accumulate_factor(X, Phi, Lam, W, H, nl, nc):
             H[l, c] += x0 * Lam[0, c] + x1 * Lam[1, c] + x2 * Lam[2, c] + x3 * Lam[3, c] + x4 * Lam[4, c] + x5 * Lam[5, c]
 
 
-@derivative_njit
+@njit
 def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, WJ, jac):
     """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
     ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
@@ -578,7 +578,7 @@ def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, WJ, 
         _add_point_wrench(g, sd * grav[0], sd * grav[1], sd * grav[2], SG[:, 6 + col])
 
 
-@derivative_njit
+@njit
 def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line, grav,
                              work, v, Hl, phis, lams, wacc, SG):
     """Backward sweep of exterior section s: subtracts from ``jac`` the step terms of dQ (module
@@ -728,7 +728,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
                 dLs[r, _glob(l, off, n)] += sigma[r, l]
 
 
-@derivative_njit
+@njit
 def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, traj, jac,
                       Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG):
     """Fill ``jac`` (nq x nq) with dR/dq of :func:`~ctr_fmu._kernels.residual.evaluate` at ``q``; also
