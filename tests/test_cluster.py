@@ -129,6 +129,19 @@ def test_an_unreachable_scheduler_is_a_clear_error(monkeypatch, capsys):
     assert "error: --scheduler" in capsys.readouterr().err
 
 
+def test_a_client_that_cannot_start_its_event_loop_is_a_clear_error(monkeypatch):
+    """distributed's Client asserts when its event-loop thread does not start within 10 s (seen once
+    on an overloaded 2-core CI machine): the option is named instead of a bare AssertionError."""
+    import distributed
+
+    def stalled(*args, **kwargs):
+        raise AssertionError
+
+    monkeypatch.setattr(distributed, "Client", stalled)
+    with pytest.raises(SchedulerUnavailable, match=r"--scheduler tcp://127\.0\.0\.1:1: the Dask client could not start"):
+        connect("tcp://127.0.0.1:1", timeout=1.0)
+
+
 def test_a_missing_distributed_package_names_the_option_and_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)  # import distributed -> ImportError
     with pytest.raises(SchedulerUnavailable, match=r'--scheduler needs dask.s distributed package .*ctr-fmu\[cluster\]'):

@@ -49,6 +49,9 @@ def connect(address: str, timeout: float | None = None):
     except (OSError, TimeoutError) as exc:
         raise SchedulerUnavailable(f"--scheduler {address}: no Dask scheduler answered within {timeout:g} s "
                                    f"({type(exc).__name__}: {exc})") from None
+    except AssertionError as exc:  # distributed's client thread did not start its event loop within 10 s
+        raise SchedulerUnavailable(f"--scheduler {address}: the Dask client could not start its event loop "
+                                   f"(distributed's AssertionError {exc!r}; is the machine overloaded?)") from None
     try:
         client.wait_for_workers(1, timeout=timeout)
     except (OSError, TimeoutError) as exc:
