@@ -239,7 +239,6 @@ def _tangent_apply(om, a1, a2, a3, a4, G, L, TG, Y, Tm, Z, nl):
         Y[5, l] = t5 + L[5, l]
 
 
-
 @njit(inline="always")
 def _ad_inverse_exp_rows(Rs, p, X, out, n):
     """``out[:, :n] = Ad_{exp(-Om)} X[:, :n]``: ``[w; v] -> [R^T w; R^T (v - p x w)]`` (R row-major in Rs)."""
