@@ -13,7 +13,6 @@
 """
 
 import sys
-import time
 
 import numpy as np
 
@@ -23,20 +22,11 @@ from ctr_fmu._kernels.layout import FP_C, FP_S, block_table, model_arrays, secti
 from ctr_fmu.model.description import load_robot
 from ctr_fmu.model.shipped import shipped_models
 from ctr_fmu.statics.guide import relax_guide_torsion
+from ctr_fmu.validation.bench import median_time
 from ctr_fmu.validation.campaign import draw_state
 from ctr_fmu.validation.realtime import START_Q_B
 
 F = np.array([0.2, 0.3, -0.2])
-
-
-def median_time(call, repeats: int = 30) -> float:
-    call()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
 
 
 def gram_conditions(robot, q_b) -> tuple[float, float]:
@@ -64,7 +54,7 @@ def main(argv=None) -> int:
     seed = int(argv[1]) if len(argv) > 1 else 1
     for order in (1, 3):
         robot = load_robot(shipped_models() / "table1.toml").with_discretisation(basis_order=order)
-        cold = median_time(lambda: ctr_fmu.forward(robot, START_Q_B, F, frame="spatial"))
+        cold = median_time(lambda: ctr_fmu.forward(robot, START_Q_B, F, frame="spatial"), 30)
         eq = ctr_fmu.forward(robot, START_Q_B, F, frame="spatial")
         relax = median_time(lambda: relax_guide_torsion(robot, eq.q), 200)
         print(f"order {order}: cold forward {cold * 1e3:.3f} ms, relax_guide_torsion {relax * 1e6:.1f} us "

@@ -17,6 +17,9 @@ from hypothesis import strategies as st
 
 import ctr_fmu
 from ctr_fmu._kernels.residual import StaticModel
+from ctr_fmu.estimation.multistart import statically_stable
+from ctr_fmu.estimation.result import FitResult
+from ctr_fmu.statics.solve import static_model
 from ctr_fmu.validation.audit import audit_equilibrium, audit_estimate, audit_inverse
 from ctr_fmu.validation.campaign import draw_q_b, draw_state
 
@@ -135,10 +138,6 @@ def test_an_estimate_that_searched_every_start_is_unique_only_if_it_is_the_true_
 
 def _stable(robot, q_b, eq):
     """Whether the true equilibrium is one the estimator may return (a stable one)."""
-    from ctr_fmu.estimation.multistart import statically_stable
-    from ctr_fmu.estimation.result import FitResult
-    from ctr_fmu.statics.solve import static_model
-
     model = static_model(robot, eq.frame, eq.variant, None)
     return statically_stable(model, q_b, FitResult(eq.q_s, eq.tip_force, None, True, 0.0, 0, ""))
 
