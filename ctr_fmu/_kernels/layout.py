@@ -350,3 +350,15 @@ def precurvature(fp, tube, X):
     ca = fp[base + 1]
     sa = fp[base + 2]
     return -sa * k, ca * k, -sa * dk, ca * dk
+
+
+VECTOR_WIDTH = 8  # doubles per padded group of local columns (docs/benchmarks.md, session 10)
+
+
+@njit(inline="always")
+def padded_width(nl):
+    """``nl`` rounded up to a multiple of ``VECTOR_WIDTH``: the length of the derivative kernels'
+    loops over a step's local columns. The columns beyond nl hold zeros and are never scattered;
+    LLVM vectorises a loop's body over groups of 8 (AVX-512) or 16 doubles and runs the remainder
+    one column at a time, so 14 columns take longer than 16 (docs/benchmarks.md, session 10)."""
+    return (nl + VECTOR_WIDTH - 1) // VECTOR_WIDTH * VECTOR_WIDTH

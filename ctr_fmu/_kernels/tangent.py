@@ -64,7 +64,9 @@ from .layout import (
     IP_OFF,
     IP_SB0,
     MAX_TUBES,
+    VECTOR_WIDTH,
     length_rate,
+    padded_width,
     point_rate,
     section_span,
     tube_constant,
@@ -75,6 +77,7 @@ from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_valu
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
 NL_MAX = MAX_TUBES + 3 * TR_MMAX  # local columns of a step: D1..DN, one block of 3 modes
+NL_PAD = -(-NL_MAX // VECTOR_WIDTH) * VECTOR_WIDTH  # the workspaces' width for them (layout.padded_width)
 # rows of the ``rows`` workspace
 RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
 N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
@@ -84,11 +87,11 @@ V_ROWS = 28  # rows of the small vector scratch ``v``
 def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
     """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
     n_steps = n_frames - n_tubes
-    return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_MAX)), np.zeros((N_ROWS, nq)),
+    return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
             np.zeros((N_GRAD, NL_ELASTIC)), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
-            np.zeros((3, NL_MAX, NL_MAX)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
-            np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_MAX)),
-            np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_MAX)))
+            np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
+            np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
+            np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_PAD)))
 
 
 @njit(inline="always")
@@ -147,6 +150,7 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis
     m = ip[IP_M + s]
     N = ip[IP_N + s]
     nl = n + 3 * m
+    nlp = padded_width(nl)
     nq = q.shape[0]
     xa, xb = section_span(q, ip, fp, s)
     h = (xb - xa) / N
@@ -157,7 +161,7 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis
     for r in range(6):
         for c in range(6):
             P0[r, c] = 1.0 if r == c else 0.0
-        for l in range(nl):
+        for l in range(nlp):
             L0[r, l] = 0.0
     for k in range(N):
         row = traj[s0 + k]
@@ -166,11 +170,11 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis
         _step_operator(row, h, fp, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, G, v)
         om = row[TR_OM:TR_OM + 6]
         a1, a2, a3, a4 = tangent_coefficients(om[0] * om[0] + om[1] * om[1] + om[2] * om[2])
-        _tangent_apply(om, a1, a2, a3, a4, G, lams[f0 + k], TG, Y, YZ[2], Z, nl)
+        _tangent_apply(om, a1, a2, a3, a4, G, lams[f0 + k], TG, Y, YZ[2], Z, nlp)
         Rs = row[TR_R:TR_R + 9]
         pp = row[TR_P:TR_P + 3]
         _ad_inverse_exp_rows(Rs, pp, phis[f0 + k], phis[f0 + k + 1], 6)
-        _ad_inverse_exp_rows(Rs, pp, Y, lams[f0 + k + 1], nl)
+        _ad_inverse_exp_rows(Rs, pp, Y, lams[f0 + k + 1], nlp)
     # J_N = Phi_N J_0 + Lam_N
     PN = phis[f0 + N]
     LN = lams[f0 + N]
@@ -417,7 +421,7 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
 @njit
 def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work):
-    """``H = d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
+    """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
 
     With ``ua_l``/``ub_l`` the derivatives of the Gauss-point strains xa, xb (angular only),
     ``P_l = (ua_l + ub_l) . nu_w``, ``S_l = ub_l . ra - ua_l . rb`` (``ra = ad_xa^T nu``), ``c = sqrt3 h^2/12``:
@@ -473,18 +477,17 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
             S += U[3 + a, l] * ra[a] - U[a, l] * rb[a]
         U[6, l] = P
         U[7, l] = S
-    # block-block: only the cross term, c (va_i vb_j - va_j vb_i) (e_a x e_b) . nu_w
-    for a in range(3):
-        for b in range(3):
-            if a == b:
-                cf = 0.0
-            else:
-                cf = c * nu[3 - a - b] * (1.0 if (b - a) % 3 == 1 else -1.0)
-            for i in range(m):
-                va_i = row[TR_VA + i]
-                vb_i = row[TR_VA + TR_MMAX + i]
-                for jj in range(m):
-                    H[n + a * m + i, n + b * m + jj] = cf * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
+    # block-block: only the cross term, c W_ij (e_a x e_b) . nu_w, W = va vb^T - vb va^T, zero for a == b
+    for i in range(m):
+        va_i = row[TR_VA + i]
+        vb_i = row[TR_VA + TR_MMAX + i]
+        for jj in range(m):
+            W = c * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
+            for a in range(3):
+                b = (a + 1) % 3  # e_a x e_b = e_(3-a-b); the pair (b, a) has the opposite sign
+                val = W * nu[3 - a - b]
+                H[n + a * m + i, n + b * m + jj] += val
+                H[n + b * m + i, n + a * m + jj] -= val
     # D rows and columns
     for j in range(n):
         for l in range(j, nl):
@@ -504,8 +507,9 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
                 ga = wa[1][i] * ca[j]
                 gb = wb[1][i] * cb[j]
                 val += 0.5 * h * (ga + gb) * nu[a] + c * (gb * ra[a] - ga * rb[a])
-            H[j, l] = val
-            H[l, j] = val
+            H[j, l] += val
+            if l != j:
+                H[l, j] += val
 
 
 @njit(inline="always")
@@ -596,6 +600,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
     m = ip[IP_M + s]
     N = ip[IP_N + s]
     nl = n + 3 * m
+    nlp = padded_width(nl)
     nq = q.shape[0]
     xa0, xb0 = section_span(q, ip, fp, s)
     a0 = xa0 + q[p]
@@ -620,8 +625,10 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         for c in range(6):
             WJ[l, c] = 0.0
             WL[l, c] = 0.0
+        for c in range(nlp):
+            H[l, c] = 0.0
     for r in range(6):
-        for c in range(6 + nl):
+        for c in range(6 + nlp):
             SG[r, c] = 0.0
     if mu_line != 0.0:
         _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
@@ -653,18 +660,18 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work)
         _tangent_transpose_derivative(om, mu, Dm, v)
         for r in range(6):  # DG = Dm G, in U's rows
-            for lc in range(nl):
+            for lc in range(nlp):
                 U[r, lc] = 0.0
             for t in range(6):
                 d = Dm[r, t]
-                for lc in range(nl):
+                for lc in range(nlp):
                     U[r, lc] += d * G[t, lc]
         # G^T (Dm G): D rows directly; block row (a, i) of G^T is (h/2)(va_i + vb_i) e_a^T
         # + c (vb_i (ad_xa e_a)^T - va_i (ad_xb e_a)^T), so three rows per mode serve all i
         for lr in range(n):
             for r in range(6):
                 gr = G[r, lr]
-                for lc in range(nl):
+                for lc in range(nlp):
                     H[lr, lc] += gr * U[r, lc]
         xa = row[TR_XA:TR_XA + 6]
         xb = row[TR_XB:TR_XB + 6]
@@ -676,7 +683,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
             e[a] = 1.0
             ad_into(xa, e, pa)
             ad_into(xb, e, pb)
-            for lc in range(nl):
+            for lc in range(nlp):
                 sp = 0.0
                 sq = 0.0
                 for r in range(6):
@@ -689,25 +696,26 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
                 vb = row[TR_VA + TR_MMAX + i]
                 al = 0.5 * h * (va + vb)
                 lr = n + a * m + i
-                for lc in range(nl):
+                for lc in range(nlp):
                     H[lr, lc] += al * U[a, lc] + c * (vb * U[6, lc] - va * U[7, lc])
         # (T G)^T dmu, split: A_k on J_k = Phi_k J_0 + Lam_k, B_k on dLs_k = dLs_N + S_k J_0 + sigma_k
         _step_wrench_rows(TG, mu, g, nl, A, B)
-        _accumulate_factor(A, Phi, Lam, WJ, H, nl, nl)
+        _accumulate_factor(A, Phi, Lam, WJ, H, nl, nlp)
         if mu_line != 0.0:
-            _accumulate_factor(B, S, sigma, WJ, H, nl, nl)
+            _accumulate_factor(B, S, sigma, WJ, H, nl, nlp)
         for l in range(nl):
             for c in range(6):
                 WL[l, c] += B[l, c]
-        for lr in range(nl):
-            rr = _glob(lr, off, n)
-            for j in range(n):
-                jac[rr, j] -= H[lr, j]
-            for t in range(3 * m):
-                jac[rr, off + t] -= H[lr, n + t]
         if mu_line != 0.0:
             _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, off, Ls, SG, WJ, jac)
-    # the summed factors, once: jac[rows] -= WJ J_0 + WL dLs_N; then dLs_0 = dLs_N + S J_0 + sigma
+    # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= WJ J_0 + WL dLs_N;
+    # then dLs_0 = dLs_N + S J_0 + sigma
+    for lr in range(nl):
+        rr = _glob(lr, off, n)
+        for j in range(n):
+            jac[rr, j] -= H[lr, j]
+        for t in range(3 * m):
+            jac[rr, off + t] -= H[lr, n + t]
     J0 = Jn[f0]
     for l in range(nl):
         rr = _glob(l, off, n)
