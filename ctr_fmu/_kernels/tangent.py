@@ -488,27 +488,37 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
                 val = W * nu[3 - a - b]
                 H[n + a * m + i, n + b * m + jj] += val
                 H[n + b * m + i, n + a * m + jj] -= val
-    # D rows and columns
+    # (D, D) entries
     for j in range(n):
-        for l in range(j, nl):
+        for l in range(j, n):
             x0 = U[1, j] * U[5, l] - U[2, j] * U[4, l] + U[1, l] * U[5, j] - U[2, l] * U[4, j]
             x1 = U[2, j] * U[3, l] - U[0, j] * U[5, l] + U[2, l] * U[3, j] - U[0, l] * U[5, j]
             x2 = U[0, j] * U[4, l] - U[1, j] * U[3, l] + U[0, l] * U[4, j] - U[1, l] * U[3, j]
-            dhl = dh[l] if l < n else 0.0
-            val = (0.5 * (dh[j] * U[6, l] + dhl * U[6, j]) + c2 * (dh[j] * dhl * B + h * (dh[j] * U[7, l] + dhl * U[7, j]))
+            val = (0.5 * (dh[j] * U[6, l] + dh[l] * U[6, j]) + c2 * (dh[j] * dh[l] * B + h * (dh[j] * U[7, l] + dh[l] * U[7, j]))
                    + c * (x0 * nu[0] + x1 * nu[1] + x2 * nu[2]))
-            if l < n:
-                for a in range(3):
-                    val += 0.5 * h * (dda[a] * ca[j] * ca[l] + ddb[a] * cb[j] * cb[l]) * nu[a]
-                    val += c * (ddb[a] * cb[j] * cb[l] * ra[a] - dda[a] * ca[j] * ca[l] * rb[a])
-            else:
-                a = (l - n) // m
-                i = (l - n) % m
-                ga = wa[1][i] * ca[j]
-                gb = wb[1][i] * cb[j]
-                val += 0.5 * h * (ga + gb) * nu[a] + c * (gb * ra[a] - ga * rb[a])
+            for a in range(3):
+                val += 0.5 * h * (dda[a] * ca[j] * ca[l] + ddb[a] * cb[j] * cb[l]) * nu[a]
+                val += c * (ddb[a] * cb[j] * cb[l] * ra[a] - dda[a] * ca[j] * ca[l] * rb[a])
             H[j, l] += val
             if l != j:
+                H[l, j] += val
+    # (D, block) entries: for the column (a, i), U's rows are va_i e_a and vb_i e_a, so the entry is
+    # al va_i + be vb_i + ga phi_i'(Xa) + de phi_i'(Xb), with four coefficients per D column and mode
+    for j in range(n):
+        for a in range(3):
+            b1 = (a + 1) % 3
+            b2 = (a + 2) % 3
+            # (ua_j x e_a) . nu_w and (e_a x ub_j) . nu_w
+            xa_nu = nu[b1] * U[b2, j] - nu[b2] * U[b1, j]
+            xb_nu = U[3 + b1, j] * nu[b2] - U[3 + b2, j] * nu[b1]
+            al = 0.5 * dh[j] * nu[a] - c2 * h * dh[j] * rb[a] + c * xb_nu
+            be = 0.5 * dh[j] * nu[a] + c2 * h * dh[j] * ra[a] + c * xa_nu
+            ga = ca[j] * (0.5 * h * nu[a] - c * rb[a])
+            de = cb[j] * (0.5 * h * nu[a] + c * ra[a])
+            for i in range(m):
+                l = n + a * m + i
+                val = al * U[a, l] + be * U[3 + a, l] + ga * wa[1][i] + de * wb[1][i]
+                H[j, l] += val
                 H[l, j] += val
 
 
