@@ -670,19 +670,17 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work)
         _tangent_transpose_derivative(om, mu, Dm, v)
         for r in range(6):  # DG = Dm G, in U's rows
+            d0, d1, d2, d3, d4, d5 = Dm[r, 0], Dm[r, 1], Dm[r, 2], Dm[r, 3], Dm[r, 4], Dm[r, 5]
             for lc in range(nlp):
-                U[r, lc] = 0.0
-            for t in range(6):
-                d = Dm[r, t]
-                for lc in range(nlp):
-                    U[r, lc] += d * G[t, lc]
+                U[r, lc] = (d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc] + d3 * G[3, lc] + d4 * G[4, lc]
+                            + d5 * G[5, lc])
         # G^T (Dm G): D rows directly; block row (a, i) of G^T is (h/2)(va_i + vb_i) e_a^T
         # + c (vb_i (ad_xa e_a)^T - va_i (ad_xb e_a)^T), so three rows per mode serve all i
         for lr in range(n):
-            for r in range(6):
-                gr = G[r, lr]
-                for lc in range(nlp):
-                    H[lr, lc] += gr * U[r, lc]
+            g0, g1, g2, g3, g4, g5 = G[0, lr], G[1, lr], G[2, lr], G[3, lr], G[4, lr], G[5, lr]
+            for lc in range(nlp):
+                H[lr, lc] += (g0 * U[0, lc] + g1 * U[1, lc] + g2 * U[2, lc] + g3 * U[3, lc] + g4 * U[4, lc]
+                              + g5 * U[5, lc])
         xa = row[TR_XA:TR_XA + 6]
         xb = row[TR_XB:TR_XB + 6]
         c = C_ZANNA * h * h
