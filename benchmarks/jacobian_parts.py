@@ -16,7 +16,6 @@ the whole.
 """
 
 import sys
-import time
 
 import numpy as np
 
@@ -27,7 +26,7 @@ from ctr_fmu._kernels.layout import IP_N, IP_NT
 from ctr_fmu.model.description import load_robot
 from ctr_fmu.statics.forward import forward
 from ctr_fmu.statics.solve import static_model
-from ctr_fmu.validation.bench import ROBOT
+from ctr_fmu.validation.bench import ROBOT, alternated_times
 from ctr_fmu.validation.published import TABLE2_Q_B
 
 F = np.array([0.5, 0.5, 0.5])
@@ -35,20 +34,7 @@ F = np.array([0.5, 0.5, 0.5])
 
 def in_residuals(part, residual, calls: int = 300, rounds: int = 15) -> float:
     """Median over ``rounds`` of median(part) / median(residual), the two called alternately."""
-    part()
-    ratios = []
-    for _ in range(rounds):
-        tp, tr = [], []
-        for _ in range(calls):
-            t0 = time.perf_counter()
-            part()
-            t1 = time.perf_counter()
-            residual()
-            t2 = time.perf_counter()
-            tp.append(t1 - t0)
-            tr.append(t2 - t1)
-        ratios.append(np.median(tp) / np.median(tr))
-    return float(np.median(ratios))
+    return alternated_times(part, residual, calls, rounds)[2]
 
 
 def parts(order: int) -> dict:

@@ -12,6 +12,7 @@ from test_ntube_gvs import random_robot as random_ntube_robot
 
 import ctr_fmu
 from ctr_fmu._kernels.residual import StaticModel
+from ctr_fmu._kernels.tangent import residual_jacobian
 from ctr_fmu.errors import InvalidInputError
 from ctr_fmu.model.grid import minimum_steps
 from ctr_fmu.model.robot import Precurvature
@@ -96,6 +97,27 @@ def test_columns_load_scale_and_method(robot):
     assert np.array_equal(m.residual(q, F), R)
     with pytest.raises(InvalidInputError):
         m.jacobian(q, F, method="finite_differences")
+    # at full load the caller's force goes to the kernel as it is (an integer array is converted)
+    m0 = StaticModel(m.robot, "spatial", "energy")
+    assert np.array_equal(m0.jacobian(q, F), m0.jacobian(q, 2.0 * F, load_scale=0.5))
+    assert np.array_equal(m0.jacobian(q, np.array([1, 0, -2])), m0.jacobian(q, np.array([1.0, 0.0, -2.0])))
+    assert np.array_equal(m0.residual(q, np.array([1, 0, -2])), m0.residual(q, np.array([2.0, 0.0, -4.0]), 0.5))
+
+
+def test_an_overflowing_analytic_jacobian_falls_back_to_the_complex_step(robot):
+    """Far outside the model's range (a diverging iterate) the analytic pass overflows; the kernel says
+    so and ``jacobian`` returns the complex step's columns, which stay finite longer."""
+    m = StaticModel(robot.with_discretisation(basis_order=1), "local", "energy")
+    q = random_q(m.robot, m.nq, np.random.default_rng(3))
+    F = np.array([0.3, -0.2, 0.5])
+    a = m.arrays
+    assert residual_jacobian(q, F, m.spatial, m.gravity, m.variant_energy, a.ip, a.fp, m._frames, m._traj, m._jac,
+                             *m._jac_ws)
+    q[m.n_act:] = 1e160  # strains of 1e160 1/m: their squares overflow
+    assert not residual_jacobian(q, F, m.spatial, m.gravity, m.variant_energy, a.ip, a.fp, m._frames, m._traj,
+                                 m._jac, *m._jac_ws)
+    assert not np.isfinite(m._jac).all()
+    assert np.array_equal(m.jacobian(q, F), m.jacobian(q, F, method="complex_step"), equal_nan=True)
 
 
 def test_the_size_limits_fit_the_kernels_workspaces(robot):

@@ -187,9 +187,16 @@ class StaticModel:
     def residual(self, q: np.ndarray, force: np.ndarray, load_scale: float = 1.0) -> np.ndarray:
         """R(q) for tip force and gravity scaled by ``load_scale``."""
         a = self.arrays
-        evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
-                 a.ip, a.fp, self._R, self._frames, self._traj, self._ws)
+        force_s, gravity_s = self._scaled_loads(force, load_scale)
+        evaluate(q, force_s, self.spatial, gravity_s, self.variant_energy, a.ip, a.fp, self._R, self._frames,
+                 self._traj, self._ws)
         return self._R.copy()
+
+    def _scaled_loads(self, force: np.ndarray, load_scale: float) -> tuple[np.ndarray, np.ndarray]:
+        """``(load_scale * force, load_scale * gravity)`` as float arrays, without new arrays at full load."""
+        if load_scale == 1.0 and isinstance(force, np.ndarray) and force.dtype == np.float64:
+            return force, self.gravity
+        return load_scale * np.asarray(force, dtype=float), load_scale * self.gravity
 
     def jacobian(self, q: np.ndarray, force: np.ndarray, cols=None, load_scale: float = 1.0,
                  method: str = "analytic") -> np.ndarray:
@@ -199,9 +206,9 @@ class StaticModel:
             raise InvalidInputError("method", method, f"one of {JACOBIAN_METHODS}")
         a = self.arrays
         if method == "analytic":
-            residual_jacobian(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
-                              a.ip, a.fp, self._frames, self._traj, self._jac, *self._jac_ws)
-            if np.isfinite(self._jac).all():
+            force_s, gravity_s = self._scaled_loads(force, load_scale)
+            if residual_jacobian(q, force_s, self.spatial, gravity_s, self.variant_energy, a.ip, a.fp, self._frames,
+                                 self._traj, self._jac, *self._jac_ws):
                 return self._jac.copy() if cols is None else self._jac[:, np.asarray(cols, dtype=np.int64)]
             # overflow far outside the model's range (strains ~1e15 1/m, a diverging iterate): the
             # complex step carries its derivatives scaled by 1e-30 and stays finite longer

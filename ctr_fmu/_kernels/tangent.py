@@ -747,7 +747,8 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
 def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, traj, jac,
                       Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG):
     """Fill ``jac`` (nq x nq) with dR/dq of :func:`~ctr_fmu._kernels.residual.evaluate` at ``q``; also
-    refreshes ``frames``/``traj``. The other arguments are the arrays of :func:`jacobian_workspace`."""
+    refreshes ``frames``/``traj``. The other arguments are the arrays of :func:`jacobian_workspace`.
+    Returns whether every entry of ``jac`` is finite."""
     n = ip[IP_NT]
     nq = q.shape[0]
     nf = frames.shape[0]
@@ -830,3 +831,8 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     if has_g:  # straight parts in the guide: Q[D_j] -= mu_j g_x D_j
         for j in range(n):
             jac[j, j] += tube_constant(fp, j, FP_MU) * grav[0]
+    for i in range(nq):
+        for j in range(nq):
+            if not np.isfinite(jac[i, j]):
+                return False
+    return True

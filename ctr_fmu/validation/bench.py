@@ -27,7 +27,7 @@ from ..statics.forward import forward
 from ..statics.solve import static_model
 from .published import TABLE2, TABLE2_Q_B
 
-__all__ = ["ROBOT", "kernel_figures", "main", "median_time"]
+__all__ = ["ROBOT", "alternated_times", "kernel_figures", "main", "median_time"]
 
 ROBOT = shipped_models() / "table1.toml"
 
@@ -43,15 +43,40 @@ def median_time(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
+def alternated_times(fn, reference, calls: int, rounds: int) -> tuple[float, float, float]:
+    """``fn`` and ``reference`` called alternately, ``calls`` times each per round, after one untimed
+    warm-up call of each: ``(median time of fn, median time of reference, ratio)`` in seconds, the
+    ratio the median over rounds of the rounds' median ratios. A machine whose speed drifts (a shared
+    VM's can change by 2-3x within minutes) slows both alike, so the ratio keeps its value."""
+    fn()
+    reference()
+    t_fn, t_ref, ratios = [], [], []
+    for _ in range(rounds):
+        a, b = [], []
+        for _ in range(calls):
+            t0 = time.perf_counter()
+            fn()
+            t1 = time.perf_counter()
+            reference()
+            t2 = time.perf_counter()
+            a.append(t1 - t0)
+            b.append(t2 - t1)
+        ratios.append(np.median(a) / np.median(b))
+        t_fn += a
+        t_ref += b
+    return float(np.median(t_fn)), float(np.median(t_ref)), float(np.median(ratios))
+
+
 def kernel_figures(robot, repeats: int) -> dict:
     """The model's own cost on ``robot`` (at the Table II state under 0.5 N per axis): one residual
-    (us) and the analytic Jacobian, all columns (ms, and in units of one residual)."""
+    (us) and the analytic Jacobian, all columns (ms, and in units of one residual, the two called
+    alternately: :func:`alternated_times`)."""
     model = static_model(robot, "local", "energy", None)
     eq = forward(robot, TABLE2_Q_B, [0.5, 0.5, 0.5])
     q, F = eq.q, np.array([0.5, 0.5, 0.5])
-    t_res = median_time(lambda: model.residual(q, F), repeats * 10)
-    t_jac = median_time(lambda: model.jacobian(q, F), repeats * 4)
-    return {"residual_us": 1e6 * t_res, "analytic_jacobian_ms": 1e3 * t_jac, "analytic_jacobian_residuals": t_jac / t_res}
+    t_jac, t_res, ratio = alternated_times(lambda: model.jacobian(q, F), lambda: model.residual(q, F),
+                                           calls=10 * repeats, rounds=11)
+    return {"residual_us": 1e6 * t_res, "analytic_jacobian_ms": 1e3 * t_jac, "analytic_jacobian_residuals": ratio}
 
 
 def _gvs_rows(robot, label, repeats, reference_tips):
