@@ -431,7 +431,7 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
                + c (d2xb_lm . ra - d2xa_lm . rb),
 
     where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D).
-    ``U`` is an (8, NL_MAX) scratch.
+    ``U`` is an (8, NL_PAD) scratch.
     """
     nl = n + 3 * m
     xa = row[TR_XA:TR_XA + 6]
