@@ -358,7 +358,8 @@ VECTOR_WIDTH = 8  # doubles per padded group of local columns (docs/benchmarks.m
 @njit(inline="always")
 def padded_width(nl):
     """``nl`` rounded up to a multiple of ``VECTOR_WIDTH``: the length of the derivative kernels'
-    loops over a step's local columns. The columns beyond nl hold zeros and are never scattered;
-    LLVM vectorises a loop's body over groups of 8 (AVX-512) or 16 doubles and runs the remainder
-    one column at a time, so 14 columns take longer than 16 (docs/benchmarks.md, session 10)."""
+    loops over a step's local columns. The columns beyond nl hold zeros and are never scattered.
+    LLVM runs a loop's vector body over 8 or 16 doubles at a time (on an AVX-512 machine) and the
+    remainder one column at a time, so a loop over 14 columns took longer than one over 16
+    (docs/benchmarks.md, session 10)."""
     return (nl + VECTOR_WIDTH - 1) // VECTOR_WIDTH * VECTOR_WIDTH
