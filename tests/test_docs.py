@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import argparse
 import importlib.util
 import itertools
 import re
@@ -162,6 +163,14 @@ def test_command_line_parses(where, cmd, capsys):
         for word in argv:
             if word.startswith("models/") and word.endswith(".toml"):
                 assert (ROOT / word).is_file(), f"{where}: {word} is not a file of models/"
+
+
+def test_the_help_names_every_subcommand():
+    """``ctr-fmu --help`` opens with the list of subcommands: it lists each of them."""
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    listed = set(re.search(r"``ctr-fmu (.*?)``", " ".join(parser.description.split())).group(1).split(" | "))
+    assert listed == set(sub.choices)
 
 
 @pytest.mark.parametrize("where, cmd", [c for c in COMMANDS if c[1].startswith("python")],

@@ -1,5 +1,5 @@
-"""Command line: ``ctr-fmu forward | table2 | estimate | estimate-study | tune | crossval | build-fmu |
-build-ssp | cosim | bench``. Units are converted here, at the edge."""
+"""Command line: ``ctr-fmu forward | table2 | estimate | estimate-study | tune | scenario | bench |
+crossval | convergence | build-fmu | build-ssp | cosim``. Units are converted here, at the edge."""
 
 from __future__ import annotations
 
