@@ -464,19 +464,15 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
         for a in range(3):
             U[a, j] = row[TR_DXA + a] * ca[j]
             U[3 + a, j] = row[TR_DXB + a] * cb[j]
-    for t in range(3 * m):
-        a = t // m
-        i = t % m
-        U[a, n + t] = row[TR_VA + i]
-        U[3 + a, n + t] = row[TR_VA + TR_MMAX + i]
+    for a in range(3):
+        for i in range(m):
+            U[a, n + a * m + i] = row[TR_VA + i]
+            U[3 + a, n + a * m + i] = row[TR_VA + TR_MMAX + i]
+    n0, n1, n2 = nu[0], nu[1], nu[2]
+    ra0, ra1, ra2, rb0, rb1, rb2 = ra[0], ra[1], ra[2], rb[0], rb[1], rb[2]
     for l in range(nl):
-        P = 0.0
-        S = 0.0
-        for a in range(3):
-            P += (U[a, l] + U[3 + a, l]) * nu[a]
-            S += U[3 + a, l] * ra[a] - U[a, l] * rb[a]
-        U[6, l] = P
-        U[7, l] = S
+        U[6, l] = (U[0, l] + U[3, l]) * n0 + (U[1, l] + U[4, l]) * n1 + (U[2, l] + U[5, l]) * n2
+        U[7, l] = (U[3, l] * ra0 - U[0, l] * rb0) + (U[4, l] * ra1 - U[1, l] * rb1) + (U[5, l] * ra2 - U[2, l] * rb2)
     # block-block: only the cross term, c W_ij (e_a x e_b) . nu_w, W = va vb^T - vb va^T, zero for a == b
     for i in range(m):
         va_i = row[TR_VA + i]
@@ -529,6 +525,9 @@ def _step_wrench_rows(TG, mu, g, nl, A, B):
     ``B = (T G)^T Ad_g^T`` acting on the spatial wrench's derivative ``dLs``."""
     w0, w1, w2, u0, u1, u2 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+    g00, g01, g02 = g[0, 0], g[0, 1], g[0, 2]
+    g10, g11, g12 = g[1, 0], g[1, 1], g[1, 2]
+    g20, g21, g22 = g[2, 0], g[2, 1], g[2, 2]
     for l in range(nl):
         t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
         # C^T t = [t_w x mu_w + t_v x mu_v; t_w x mu_v]
@@ -539,15 +538,15 @@ def _step_wrench_rows(TG, mu, g, nl, A, B):
         A[l, 4] = t2 * u0 - t0 * u2
         A[l, 5] = t0 * u1 - t1 * u0
         # (Ad_g^T)^T t = [R t_w; r x (R t_w) + R t_v]
-        a0 = g[0, 0] * t0 + g[0, 1] * t1 + g[0, 2] * t2
-        a1 = g[1, 0] * t0 + g[1, 1] * t1 + g[1, 2] * t2
-        a2 = g[2, 0] * t0 + g[2, 1] * t1 + g[2, 2] * t2
+        a0 = g00 * t0 + g01 * t1 + g02 * t2
+        a1 = g10 * t0 + g11 * t1 + g12 * t2
+        a2 = g20 * t0 + g21 * t1 + g22 * t2
         B[l, 0] = a0
         B[l, 1] = a1
         B[l, 2] = a2
-        B[l, 3] = r1 * a2 - r2 * a1 + g[0, 0] * t3 + g[0, 1] * t4 + g[0, 2] * t5
-        B[l, 4] = r2 * a0 - r0 * a2 + g[1, 0] * t3 + g[1, 1] * t4 + g[1, 2] * t5
-        B[l, 5] = r0 * a1 - r1 * a0 + g[2, 0] * t3 + g[2, 1] * t4 + g[2, 2] * t5
+        B[l, 3] = r1 * a2 - r2 * a1 + g00 * t3 + g01 * t4 + g02 * t5
+        B[l, 4] = r2 * a0 - r0 * a2 + g10 * t3 + g11 * t4 + g12 * t5
+        B[l, 5] = r0 * a1 - r1 * a0 + g20 * t3 + g21 * t4 + g22 * t5
 
 
 @njit(inline="always")
@@ -691,14 +690,12 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
             e[a] = 1.0
             ad_into(xa, e, pa)
             ad_into(xb, e, pb)
+            pa0, pa1, pa2, pa3, pa4, pa5 = pa[0], pa[1], pa[2], pa[3], pa[4], pa[5]
+            pb0, pb1, pb2, pb3, pb4, pb5 = pb[0], pb[1], pb[2], pb[3], pb[4], pb[5]
             for lc in range(nlp):
-                sp = 0.0
-                sq = 0.0
-                for r in range(6):
-                    sp += pa[r] * U[r, lc]
-                    sq += pb[r] * U[r, lc]
-                U[6, lc] = sp
-                U[7, lc] = sq
+                u0, u1, u2, u3, u4, u5 = U[0, lc], U[1, lc], U[2, lc], U[3, lc], U[4, lc], U[5, lc]
+                U[6, lc] = pa0 * u0 + pa1 * u1 + pa2 * u2 + pa3 * u3 + pa4 * u4 + pa5 * u5
+                U[7, lc] = pb0 * u0 + pb1 * u1 + pb2 * u2 + pb3 * u3 + pb4 * u4 + pb5 * u5
             for i in range(m):
                 va = row[TR_VA + i]
                 vb = row[TR_VA + TR_MMAX + i]
