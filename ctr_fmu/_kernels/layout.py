@@ -355,11 +355,13 @@ def precurvature(fp, tube, X):
 VECTOR_WIDTH = 8  # doubles per padded group of local columns (docs/benchmarks.md, session 10)
 
 
-@njit(inline="always")
-def padded_width(nl):
+def vector_padded(nl):
     """``nl`` rounded up to a multiple of ``VECTOR_WIDTH``: the length of the derivative kernels'
-    loops over a step's local columns. The columns beyond nl hold zeros and are never scattered.
-    LLVM runs a loop's vector body over 8 or 16 doubles at a time (on an AVX-512 machine) and the
-    remainder one column at a time, so a loop over 14 columns took longer than one over 16
-    (docs/benchmarks.md, session 10)."""
+    loops over a step's local columns, and so their workspaces' width. The columns beyond nl hold
+    zeros and are never scattered. LLVM runs a loop's vector body over 8 or 16 doubles at a time (on
+    an AVX-512 machine) and the remainder one column at a time, so a loop over 14 columns took longer
+    than one over 16 (docs/benchmarks.md, session 10)."""
     return (nl + VECTOR_WIDTH - 1) // VECTOR_WIDTH * VECTOR_WIDTH
+
+
+padded_width = njit(inline="always")(vector_padded)  # the same, for the compiled kernels

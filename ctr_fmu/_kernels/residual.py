@@ -167,8 +167,9 @@ class StaticModel:
         ``self.frame``) and gravity ``load_scale * self.gravity``."""
         a = self.arrays
         ws = self._ws
-        E = evaluate(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
-                     a.ip, a.fp, self._R, self._frames, self._traj, ws)
+        force_s, gravity_s = self._scaled_loads(force, load_scale)
+        E = evaluate(q, force_s, self.spatial, gravity_s, self.variant_energy, a.ip, a.fp, self._R, self._frames,
+                     self._traj, ws)
         R = self._R.copy()
         # the frames and the per-step record are those of q already: only the six backward sweeps
         tip_jacobian(q, a.ip, a.fp, self._frames, self._traj, self._J, ws[0:4], ws[11:22], ws[8])

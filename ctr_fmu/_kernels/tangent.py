@@ -64,12 +64,12 @@ from .layout import (
     IP_OFF,
     IP_SB0,
     MAX_TUBES,
-    VECTOR_WIDTH,
     length_rate,
     padded_width,
     point_rate,
     section_span,
     tube_constant,
+    vector_padded,
 )
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
 from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
@@ -77,7 +77,7 @@ from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_valu
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
 NL_MAX = MAX_TUBES + 3 * TR_MMAX  # local columns of a step: D1..DN, one block of 3 modes
-NL_PAD = -(-NL_MAX // VECTOR_WIDTH) * VECTOR_WIDTH  # the workspaces' width for them (layout.padded_width)
+NL_PAD = vector_padded(NL_MAX)  # the workspaces' width for them
 # rows of the ``rows`` workspace
 RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
 N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
