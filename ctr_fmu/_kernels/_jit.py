@@ -14,6 +14,12 @@ a helper of another file would keep stale machine code when only the helper chan
 ``git pull``, an edit). :func:`drop_stale_cache` guards against that: the digest of every kernel
 source is kept in ``__pycache__/kernel-sources.nbstamp``, and when it differs the cached kernels are
 deleted before anything compiles.
+
+A kernel that only reads and writes its callers' arrays compiles without numba's reference counting
+(numba's ``_nrt=False``): otherwise every array view it makes (a row, a slice, an inlined helper's
+array argument) costs a call to ``NRT_incref`` and one to ``NRT_decref``. They were a tenth of the
+analytic Jacobian's and of the residual's time (docs/benchmarks.md, session 11). A kernel that
+allocates says so, ``@njit(allocates=True)``; numba refuses to compile an allocation in the others.
 """
 
 import hashlib
@@ -52,6 +58,7 @@ if os.environ.get("CTR_FMU_NO_JIT", "") not in ("", "0"):
     JIT = False
 else:
     import numba
+    import numba.core.cpu
     from numba.core import types
     from numba.core.registry import CPUDispatcher
 
@@ -67,8 +74,12 @@ else:
         dispatcher.__class__ = _TypeDispatcher
         return dispatcher
 
-    def njit(fn=None, **kw):
+    REFCOUNT_OPTION = hasattr(numba.core.cpu.CPUTargetOptions, "_nrt")  # private; without it all kernels count
+
+    def njit(fn=None, allocates=False, **kw):
         opts = dict(cache=True, nogil=True)
+        if not allocates and REFCOUNT_OPTION:
+            opts["_nrt"] = False
         opts.update(kw)
         return _compile(fn, opts) if fn is not None else (lambda f: _compile(f, opts))
 

@@ -16,7 +16,7 @@ from .strain import GAUSS, block_basis, mode_value
 SQRT3 = np.sqrt(3.0)
 
 
-@njit
+@njit(allocates=True)
 def _partial_step(q, ip, fp, block, x0, x1, frame, out, work):
     """Position at material abscissa ``x1`` from the node frame at ``x0`` (one Zanna step)."""
     val, der, der2, anti = work[0], work[1], work[2], work[3]
@@ -41,7 +41,7 @@ def _partial_step(q, ip, fp, block, x0, x1, frame, out, work):
         out[r] = frame[r, 3] + frame[r, 0] * p[0] + frame[r, 1] * p[1] + frame[r, 2] * p[2]
 
 
-@njit
+@njit(allocates=True)
 def backbone_positions(q, ip, fp, frames, X, out):
     """Fill ``out[i]`` with the spatial position of the innermost tube's material point ``X[i]`` (m)."""
     n = ip[IP_NT]

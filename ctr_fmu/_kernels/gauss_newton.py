@@ -81,7 +81,7 @@ def push_inverse_update(lu, piv, S, Z, k, s, y, work):
     return True
 
 
-@njit
+@njit(allocates=True)
 def constrained_step(A, B, R, weights, m, rcond, lu, piv, S, Z, k, dq, dF):
     """The constrained Gauss-Newton step of :func:`ctr_fmu.estimation.readings.linearise`.
 

@@ -95,7 +95,7 @@ def evaluate_with_force_jacobian(q, force, spatial, grav, variant_energy, ip, fp
     return E
 
 
-@njit
+@njit(allocates=True)
 def jacobian_columns(q, force, spatial, grav, variant_energy, ip, fp, cols, jac, n_frames, ws):
     """``jac[:, k] = dR/dq[cols[k]]`` by complex steps of :func:`evaluate` (``ws``: complex)."""
     nq = q.shape[0]

@@ -28,7 +28,7 @@ def _series(c, t2):
     return s
 
 
-@njit
+@njit(allocates=True)
 def skew(a):
     """3x3 matrix with ``skew(a) @ b = a x b``."""
     S = np.zeros((3, 3), dtype=a.dtype)
@@ -41,7 +41,7 @@ def skew(a):
     return S
 
 
-@njit
+@njit(allocates=True)
 def hat(xi):
     """4x4 se(3) matrix of the twist ``xi = [k; nu]``."""
     H = np.zeros((4, 4), dtype=xi.dtype)
@@ -50,7 +50,7 @@ def hat(xi):
     return H
 
 
-@njit
+@njit(allocates=True)
 def ad(xi):
     """Adjoint of se(3): ``ad_xi = [[skew(k), 0], [skew(nu), skew(k)]]``."""
     A = np.zeros((6, 6), dtype=xi.dtype)
@@ -61,7 +61,7 @@ def ad(xi):
     return A
 
 
-@njit
+@njit(allocates=True)
 def Ad(g):
     """Adjoint of SE(3): ``Ad_g = [[R, 0], [skew(r) R, R]]``."""
     R = g[:3, :3]
@@ -72,7 +72,7 @@ def Ad(g):
     return A
 
 
-@njit
+@njit(allocates=True)
 def inverse(g):
     """Inverse of a homogeneous transform."""
     out = np.zeros((4, 4), dtype=g.dtype)
@@ -99,7 +99,7 @@ def rot_x_into(angle, g):
     g[3, 3] = 1.0
 
 
-@njit
+@njit(allocates=True)
 def expmap(om):
     """``exp(hat om) = I + H + (1 - cos t)/t^2 H^2 + (t - sin t)/t^3 H^3``, ``t = |om_w|``."""
     t2 = om[0] * om[0] + om[1] * om[1] + om[2] * om[2]
@@ -118,7 +118,7 @@ def expmap(om):
     return g
 
 
-@njit
+@njit(allocates=True)
 def tangent(om):
     """Left-trivialised tangent of exp: ``T(om) = sum_k ad_om^k / (k+1)!`` (docs/model.md §1).
 

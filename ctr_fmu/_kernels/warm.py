@@ -41,7 +41,7 @@ def _norm(x):
     return np.sqrt(s)
 
 
-@njit
+@njit(allocates=True)
 def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws, A, lu, piv,
                    scale, tol, max_iter):
     """Full Broyden steps on a square system from ``A`` (``getrf`` factors ``lu``, ``piv``;
@@ -117,7 +117,7 @@ def _square_rows(R, P, t, row_scale, nb, f):
         f[n + i] = r
 
 
-@njit
+@njit(allocates=True)
 def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_tol, noise_step, exact_misfit, max_iter,
                    max_ratio, spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws):
     """The warm tracking iteration from ``(q, F)`` (both updated in place to the last accepted
