@@ -20,6 +20,8 @@ A kernel that only reads and writes its callers' arrays compiles without numba's
 array argument) costs a call to ``NRT_incref`` and one to ``NRT_decref``. They were a tenth of the
 analytic Jacobian's and of the residual's time (docs/benchmarks.md, session 11). A kernel that
 allocates says so, ``@njit(allocates=True)``; numba refuses to compile an allocation in the others.
+None of the others may call one that allocates: once that one is compiled, numba accepts the call,
+and the array it returns is never freed (tests/test_kernel_compilation.py holds both).
 """
 
 import hashlib
