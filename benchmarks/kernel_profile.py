@@ -35,7 +35,6 @@ if __name__ == "__main__":
 
 import numpy as np
 
-from ctr_fmu import _kernels
 from ctr_fmu._kernels import _jit, tangent
 from ctr_fmu.model.description import load_robot
 from ctr_fmu.statics.forward import forward
@@ -71,16 +70,8 @@ def kernel_symbols() -> dict[int, str]:
     """Start address -> :func:`symbol_name` of every function defined in the code libraries of the
     kernels compiled so far in this process (module docstring): the kernels and the callees linked
     into them."""
-    import importlib
-    import pkgutil
-
-    libraries = {}
-    for info in pkgutil.iter_modules(_kernels.__path__):
-        module = importlib.import_module(f"{_kernels.__name__}.{info.name}")
-        for obj in vars(module).values():
-            if getattr(obj, "__module__", None) == module.__name__ and hasattr(obj, "overloads"):
-                for cres in obj.overloads.values():
-                    libraries[id(cres.library)] = cres.library
+    libraries = {id(cres.library): cres.library for _, kernel in _jit.kernel_dispatchers()
+                 for cres in kernel.overloads.values()}
     out = {}
     for library in libraries.values():
         try:

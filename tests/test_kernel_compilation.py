@@ -44,28 +44,15 @@ def test_a_kernel_without_reference_counting_still_writes_through_its_views():
 
 
 
-def _kernel_dispatchers():
-    import importlib
-    import pkgutil
-
-    from ctr_fmu import _kernels
-
-    for info in pkgutil.iter_modules(_kernels.__path__):
-        module = importlib.import_module(f"{_kernels.__name__}.{info.name}")
-        for obj in vars(module).values():
-            if getattr(obj, "__module__", None) == module.__name__ and hasattr(obj, "targetoptions"):
-                yield module, obj
-
-
 def test_no_kernel_without_reference_counting_calls_one_that_allocates():
     """Such a call compiles once the allocating kernel has been compiled on its own, and the array
     it returns would never be freed: the kernels must not contain one."""
     calls = []
-    for module, kernel in _kernel_dispatchers():
+    for module, kernel in _jit.kernel_dispatchers():
         if kernel.targetoptions.get("_nrt") is False:
             for name in kernel.py_func.__code__.co_names:
                 callee = vars(module).get(name)
                 if hasattr(callee, "targetoptions") and callee.targetoptions.get("_nrt", True) is True:
                     calls.append(f"{module.__name__}.{kernel.py_func.__name__} -> {name}")
     assert calls == []
-    assert sum(1 for _, k in _kernel_dispatchers() if k.targetoptions.get("_nrt", True) is True) == 13
+    assert sum(1 for _, k in _jit.kernel_dispatchers() if k.targetoptions.get("_nrt", True) is True) == 13

@@ -87,3 +87,17 @@ else:
 
     JIT = True
     drop_stale_cache()
+
+
+def kernel_dispatchers():
+    """``(module, dispatcher)`` of every compiled kernel defined in ``ctr_fmu._kernels`` (its modules
+    imported here); nothing on the plain-Python path."""
+    import importlib
+    import pkgutil
+
+    package = importlib.import_module(__name__.rsplit(".", 1)[0])
+    for info in pkgutil.iter_modules(package.__path__):
+        module = importlib.import_module(f"{package.__name__}.{info.name}")
+        for obj in vars(module).values():
+            if getattr(obj, "__module__", None) == module.__name__ and hasattr(obj, "overloads"):
+                yield module, obj
