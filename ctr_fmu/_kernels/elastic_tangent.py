@@ -44,9 +44,16 @@ from .layout import (
 )
 from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
 
-# rows of the gradient scratch ``G`` (one per differentiated quantity)
-N_GRAD = 32
 NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * 9  # >= N + (N + 2) m_max + N - 1: a section's local columns
+# the rows of the flat gradient scratch ``g``, one per differentiated quantity of a Gauss point
+# (offsets into g, NL_ELASTIC apart): the strains (K) and their X-derivatives (D), the backbone's
+# moments (MX..MZ) and the weighted sums of its rows (M0..M2), the energy density and its
+# X-derivative (E, DE), an inner tube's angle, strains and moments (TH, T1, T2, R1, R2, NX..NZ), the
+# weighted axial moment, coupling and sliding terms (WN, TQ, SL), and the D columns' rates: 1/2
+# dh/dD (DW), dX/dD of the backbone's and of the tube's material point (RB, RT)
+(GK0, GK1, GK2, GD0, GD1, GD2, GMX, GMY, GMZ, GE, GDE, GM0, GM1, GM2, GTH, GT1, GT2, GR1, GR2, GNX, GNY, GNZ,
+ GWN, GTQ, GSL, GDW, GRB, GRT) = [NL_ELASTIC * k for k in range(28)]
+N_GRAD = 28
 
 
 @njit(inline="always")
@@ -67,33 +74,39 @@ def precurvature_second(fp, tube, X):
 
 
 @njit(inline="always")
-def _strain_gradient(out, loc, q, ip, b, mode, m, vec, dvec, rate, n):
-    """Value ``vec . q_b[mode]`` of a strain at a moving material point (``rate[j] = dX/dD_j``) and
-    its gradient on the local columns: ``vec`` at ``loc``, ``(dvec . q_b[mode]) dX/dD_j`` on the D
-    columns; the other columns of ``out`` are left as they are (zero: set once per section or tube)."""
+def _strain_gradient(g, row, loc, q, ip, b, mode, m, vec, dvec, rate, n):
+    """Value ``vec . q_b[mode]`` of a strain at a moving material point (``g[rate + j] = dX/dD_j``)
+    and its gradient on the local columns, in the row of ``g`` at ``row``: ``vec`` at ``loc``,
+    ``(dvec . q_b[mode]) dX/dD_j`` on the D columns; the row's other columns are left as they are
+    (zero: set once per section or tube)."""
     for i in range(m):
-        out[loc + i] = vec[i]
+        g[row + loc + i] = vec[i]
     d = mode_value(q, ip, b, mode, m, dvec)
     for j in range(n):
-        out[j] = d * rate[j]
+        g[row + j] = d * g[rate + j]
     return mode_value(q, ip, b, mode, m, vec)
 
 
 @njit(inline="always")
-def _local_rows(dKl, r0, m, vec, dvec, sv, gs, nl, rate):
+def _local_rows(dKl, r0, m, vec, dvec, sv, g, gs, nl, rate):
     """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``
-    (``rate`` zero beyond the D columns)."""
+    (``gs``, ``rate``: rows of ``g``; the rate is zero beyond the D columns)."""
     for i in range(m):
         r = r0 + i
         v = vec[i]
         e = sv * dvec[i]
         for j in range(nl):
-            dKl[r, j] += v * gs[j] + e * rate[j]
+            dKl[r, j] += v * g[gs + j] + e * g[rate + j]
 
 
 @njit
-def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, gstq, th0, stq):
-    """dK/dq of section s's terms of :func:`~ctr_fmu._kernels.elastic._section` (module docstring)."""
+def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq):
+    """dK/dq of section s's terms of :func:`~ctr_fmu._kernels.elastic._section` (module docstring).
+
+    The gradients of a Gauss point's quantities are rows of the flat scratch ``g`` at offsets fixed
+    when the kernel is compiled (:data:`GK0` ...), so that LLVM can tell that a loop's rows do not
+    overlap and run it as a vector loop without run-time checks; the sliding term's row is added to
+    the D rows of ``dKl`` in a loop of its own (docs/benchmarks.md, session 12)."""
     n = ip[IP_NT]
     nq = q.shape[0]
     bt = ip[IP_SBB + s]
@@ -123,41 +136,34 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
         for j in range(nl):
             gstq[t, j] = 0.0
         th0[t] = angle_gradient(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], dA[t], work2) if exterior else 0.0
-    gk0, gk1, gk2, gd0, gd1, gd2 = G[0], G[1], G[2], G[3], G[4], G[5]
-    gmx, gmy, gmz, ge, gde = G[6], G[7], G[8], G[9], G[10]
-    gM0, gM1, gM2 = G[12], G[13], G[14]
-    gth, gt1, gt2, gr1, gr2 = G[15], G[16], G[17], G[18], G[19]
-    gnx, gny, gnz, gwn, gtq = G[20], G[21], G[22], G[23], G[24]
-    gs1, gs2 = G[26], G[27]
-    dw, rb, rt = G[28], G[29], G[30]  # 1/2 dh/dD_j, dX_b/dD_j, dX_t/dD_j: zero beyond the D columns
     need_d = variant_energy or nb > 1
-    for r in (0, 1, 2, 3, 4, 5, 28, 29, 30):  # the backbone's strains: zero outside their block and D
+    for r in (GK0, GK1, GK2, GD0, GD1, GD2, GDW, GRB, GRT):  # the backbone's strains: zero outside their block and D
         for j in range(nl):
-            G[r, j] = 0.0
+            g[r + j] = 0.0
     for j in range(n):
-        dw[j] = 0.5 * length_rate(fp, s, j) / N
+        g[GDW + j] = 0.5 * length_rate(fp, s, j) / N  # 1/2 dh/dD_j
     for k in range(N):
         for c in GAUSS:
             f = (k + c) / N
             for j in range(n):
-                rb[j] = point_rate(fp, s, f, bt, j)
+                g[GRB + j] = point_rate(fp, s, f, bt, j)  # dX_b/dD_j
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0 = _strain_gradient(gk0, n, q, ip, bb, 0, m, val, der, rb, n)
+            k0 = _strain_gradient(g, GK0, n, q, ip, bb, 0, m, val, der, GRB, n)
             k1 = 0.0
             k2 = 0.0
             d0 = 0.0
             d1 = 0.0
             d2 = 0.0
             if width == 3:
-                k1 = _strain_gradient(gk1, n + m, q, ip, bb, 1, m, val, der, rb, n)
-                k2 = _strain_gradient(gk2, n + 2 * m, q, ip, bb, 2, m, val, der, rb, n)
+                k1 = _strain_gradient(g, GK1, n + m, q, ip, bb, 1, m, val, der, GRB, n)
+                k2 = _strain_gradient(g, GK2, n + 2 * m, q, ip, bb, 2, m, val, der, GRB, n)
             if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
-                d0 = _strain_gradient(gd0, n, q, ip, bb, 0, m, der, der2, rb, n)
+                d0 = _strain_gradient(g, GD0, n, q, ip, bb, 0, m, der, der2, GRB, n)
                 if width == 3:
-                    d1 = _strain_gradient(gd1, n + m, q, ip, bb, 1, m, der, der2, rb, n)
-                    d2 = _strain_gradient(gd2, n + 2 * m, q, ip, bb, 2, m, der, der2, rb, n)
+                    d1 = _strain_gradient(g, GD1, n + m, q, ip, bb, 1, m, der, der2, GRB, n)
+                    d2 = _strain_gradient(g, GD2, n + 2 * m, q, ip, bb, 2, m, der, der2, GRB, n)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
             mx = GJb * k0
@@ -167,12 +173,16 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
             M1 = my
             M2 = mz
             for j in range(nl):  # the moments' gradients, and those of w M_a (the backbone's rows)
-                gmx[j] = GJb * gk0[j]
-                gmy[j] = EIb * (gk1[j] - dky0 * rb[j])
-                gmz[j] = EIb * (gk2[j] - dkz0 * rb[j])
-                gM0[j] = w * gmx[j] + mx * dw[j]
-                gM1[j] = w * gmy[j] + my * dw[j]
-                gM2[j] = w * gmz[j] + mz * dw[j]
+                gmx = GJb * g[GK0 + j]
+                gmy = EIb * (g[GK1 + j] - dky0 * g[GRB + j])
+                gmz = EIb * (g[GK2 + j] - dkz0 * g[GRB + j])
+                g[GMX + j] = gmx
+                g[GMY + j] = gmy
+                g[GMZ + j] = gmz
+                dj = g[GDW + j]
+                g[GM0 + j] = w * gmx + mx * dj
+                g[GM1 + j] = w * gmy + my * dj
+                g[GM2 + j] = w * gmz + mz * dj
             if variant_energy:
                 e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
                 de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
@@ -180,31 +190,31 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 c0 = my * dky0 + mz * dkz0
                 c1 = my * ddky0 + mz * ddkz0
                 for j in range(nl):
-                    ge[j] = mx * gk0[j] + my * gk1[j] + mz * gk2[j] - c0 * rb[j]
-                    gde[j] = (gmx[j] * d0 + mx * gd0[j] + gmy[j] * (d1 - dky0) + my * gd1[j]
-                              + gmz[j] * (d2 - dkz0) + mz * gd2[j] - c1 * rb[j])
-                _grid_tangent(dKl, n, nl, dw, rb, w, e, de, ge, gde)
+                    g[GE + j] = mx * g[GK0 + j] + my * g[GK1 + j] + mz * g[GK2 + j] - c0 * g[GRB + j]
+                    g[GDE + j] = (g[GMX + j] * d0 + mx * g[GD0 + j] + g[GMY + j] * (d1 - dky0) + my * g[GD1 + j]
+                                  + g[GMZ + j] * (d2 - dkz0) + mz * g[GD2 + j] - c1 * g[GRB + j])
+                _grid_tangent(dKl, n, nl, g, GRB, w, e, de)
             # the inner tubes
             for t in range(bt + 1, n):
                 blk = bb + t - bt
                 lt = n + width * m + (t - bt - 1) * m
                 for j in range(n):
-                    rt[j] = point_rate(fp, s, f, t, j)
+                    g[GRT + j] = point_rate(fp, s, f, t, j)  # dX_t/dD_j
                 Xt = x + q[t]
                 block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
                 for j in range(nl):  # the tube's strains, zero outside its block and the D columns
-                    gt1[j] = 0.0
-                    gt2[j] = 0.0
-                    gth[j] = 0.0
-                t1 = _strain_gradient(gt1, lt, q, ip, blk, 0, m, tv, td, rt, n)
+                    g[GT1 + j] = 0.0
+                    g[GT2 + j] = 0.0
+                    g[GTH + j] = 0.0
+                t1 = _strain_gradient(g, GT1, lt, q, ip, blk, 0, m, tv, td, GRT, n)
                 t2 = 0.0
                 if variant_energy:
-                    t2 = _strain_gradient(gt2, lt, q, ip, blk, 0, m, td, td2, rt, n)
+                    t2 = _strain_gradient(g, GT2, lt, q, ip, blk, 0, m, td, td2, GRT, n)
                 ct = 1.0
                 st = 0.0
                 if exterior:
-                    theta = th0[t] + _strain_gradient(gth, lt, q, ip, blk, 0, m, ta, tv, rt, n)
-                    gth[nr + t - bt - 1] = 1.0
+                    theta = th0[t] + _strain_gradient(g, GTH, lt, q, ip, blk, 0, m, ta, tv, GRT, n)
+                    g[GTH + nr + t - bt - 1] = 1.0
                     ct = np.cos(theta)
                     st = np.sin(theta)
                 r1 = ct * k1 + st * k2
@@ -218,11 +228,14 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 by = ct * ny - st * nz
                 bz = st * ny + ct * nz
                 for j in range(nl):
-                    gr1[j] = ct * gk1[j] + st * gk2[j] + r2 * gth[j]
-                    gr2[j] = -st * gk1[j] + ct * gk2[j] - r1 * gth[j]
-                    gnx[j] = GJ * (gk0[j] + gt1[j])
-                    gny[j] = EI * (gr1[j] - day0 * rt[j])
-                    gnz[j] = EI * (gr2[j] - daz0 * rt[j])
+                    gth = g[GTH + j]
+                    gr1 = ct * g[GK1 + j] + st * g[GK2 + j] + r2 * gth
+                    gr2 = -st * g[GK1 + j] + ct * g[GK2 + j] - r1 * gth
+                    g[GR1 + j] = gr1
+                    g[GR2 + j] = gr2
+                    g[GNX + j] = GJ * (g[GK0 + j] + g[GT1 + j])
+                    g[GNY + j] = EI * (gr1 - day0 * g[GRT + j])
+                    g[GNZ + j] = EI * (gr2 - daz0 * g[GRT + j])
                 # the backbone's rows take w R_x(theta) m_t, the sliding K[bt] += w sl, K[t] -= w sl,
                 # the coupling stq += w tq and the tube's own rows K[ot + i] += w (tq ta_i + nx tv_i)
                 M0 += nx
@@ -231,26 +244,33 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                 sl = nx * d0 + by * d1 + bz * d2
                 tq = ny * r2 - nz * r1
                 stq[t] += w * tq
-                for j in range(nl):  # gsl, gtq, gwn: the gradients of w sl, w tq, w nx
-                    gy = ct * gny[j] - st * gnz[j] - bz * gth[j]
-                    gz = st * gny[j] + ct * gnz[j] + by * gth[j]
-                    dj = dw[j]
-                    gM0[j] += w * gnx[j] + nx * dj
-                    gM1[j] += w * gy + by * dj
-                    gM2[j] += w * gz + bz * dj
-                    gsl = w * (gnx[j] * d0 + nx * gd0[j] + gy * d1 + by * gd1[j] + gz * d2 + bz * gd2[j]) + sl * dj
+                for j in range(nl):  # the gradients of w sl, w tq, w nx
+                    gnx = g[GNX + j]
+                    gny = g[GNY + j]
+                    gnz = g[GNZ + j]
+                    gth = g[GTH + j]
+                    gy = ct * gny - st * gnz - bz * gth
+                    gz = st * gny + ct * gnz + by * gth
+                    dj = g[GDW + j]
+                    g[GM0 + j] += w * gnx + nx * dj
+                    g[GM1 + j] += w * gy + by * dj
+                    g[GM2 + j] += w * gz + bz * dj
+                    g[GSL + j] = (w * (gnx * d0 + nx * g[GD0 + j] + gy * d1 + by * g[GD1 + j] + gz * d2
+                                       + bz * g[GD2 + j]) + sl * dj)
+                    g[GTQ + j] = w * (gny * r2 + ny * g[GR2 + j] - gnz * r1 - nz * g[GR1 + j]) + tq * dj
+                    g[GWN + j] = w * gnx + nx * dj
+                for j in range(nl):  # rows known only at run time, apart
+                    gsl = g[GSL + j]
                     dKl[bt, j] += gsl
                     dKl[t, j] -= gsl
-                    gtq[j] = w * (gny[j] * r2 + ny * gr2[j] - gnz[j] * r1 - nz * gr1[j]) + tq * dj
-                    gwn[j] = w * gnx[j] + nx * dj
-                    gstq[t, j] += gtq[j]
+                    gstq[t, j] += g[GTQ + j]
                 for i in range(m):
                     r = lt + i
                     a_i = ta[i]
                     v_i = tv[i]
                     ev = w * (tq * tv[i] + nx * td[i])
                     for j in range(nl):
-                        dKl[r, j] += a_i * gtq[j] + v_i * gwn[j] + ev * rt[j]
+                        dKl[r, j] += a_i * g[GTQ + j] + v_i * g[GWN + j] + ev * g[GRT + j]
                 if variant_energy:
                     et = 0.5 * ((k0 + t1) * nx + (r1 - ay0) * ny + (r2 - az0) * nz)
                     s1 = ct * d1 + st * d2 + t1 * r2
@@ -261,17 +281,19 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
                     dday0, ddaz0 = precurvature_second(fp, t, Xt)
                     c0 = ny * day0 + nz * daz0
                     for j in range(nl):
-                        gs1[j] = ct * gd1[j] + st * gd2[j] + u1 * gth[j] + r2 * gt1[j] + t1 * gr2[j] - dday0 * rt[j]
-                        gs2[j] = -st * gd1[j] + ct * gd2[j] - u2 * gth[j] - r1 * gt1[j] - t1 * gr1[j] - ddaz0 * rt[j]
-                        ge[j] = nx * (gk0[j] + gt1[j]) + ny * gr1[j] + nz * gr2[j] - c0 * rt[j]
-                    for j in range(nl):
-                        gde[j] = (gnx[j] * (d0 + t2) + nx * (gd0[j] + gt2[j]) + gny[j] * (s1 - day0) + ny * gs1[j]
-                                  + gnz[j] * (s2 - daz0) + nz * gs2[j])
-                    _grid_tangent(dKl, n, nl, dw, rt, w, et, de, ge, gde)
-            _local_rows(dKl, n, m, val, der, w * M0, gM0, nl, rb)
+                        gth = g[GTH + j]
+                        gt1 = g[GT1 + j]
+                        rt = g[GRT + j]
+                        gs1 = ct * g[GD1 + j] + st * g[GD2 + j] + u1 * gth + r2 * gt1 + t1 * g[GR2 + j] - dday0 * rt
+                        gs2 = -st * g[GD1 + j] + ct * g[GD2 + j] - u2 * gth - r1 * gt1 - t1 * g[GR1 + j] - ddaz0 * rt
+                        g[GE + j] = nx * (g[GK0 + j] + gt1) + ny * g[GR1 + j] + nz * g[GR2 + j] - c0 * rt
+                        g[GDE + j] = (g[GNX + j] * (d0 + t2) + nx * (g[GD0 + j] + g[GT2 + j]) + g[GNY + j] * (s1 - day0)
+                                      + ny * gs1 + g[GNZ + j] * (s2 - daz0) + nz * gs2)
+                    _grid_tangent(dKl, n, nl, g, GRT, w, et, de)
+            _local_rows(dKl, n, m, val, der, w * M0, g, GM0, nl, GRB)
             if width == 3:
-                _local_rows(dKl, n + m, m, val, der, w * M1, gM1, nl, rb)
-                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, gM2, nl, rb)
+                _local_rows(dKl, n + m, m, val, der, w * M1, g, GM1, nl, GRB)
+                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, g, GM2, nl, GRB)
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
         gr = r if r < n else ob + r - n
@@ -297,25 +319,26 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, 
 
 
 @njit(inline="always")
-def _grid_tangent(dKl, n, nl, dw, rate, w, e, de, ge, gde):
-    """Derivative of the energy variant's ``K[D_j] += dw_j e + w de dX/dD_j`` (``dw_j = 1/2 dh/dD_j``)."""
+def _grid_tangent(dKl, n, nl, g, rate, w, e, de):
+    """Derivative of the energy variant's ``K[D_j] += dw_j e + w de dX/dD_j`` (``dw_j = 1/2 dh/dD_j``
+    in the row GDW of ``g``, ``dX/dD_j`` in the row ``rate``, the gradients of e and de in GE and GDE)."""
     for j in range(n):
-        a = dw[j]
-        b = rate[j]
+        a = g[GDW + j]
+        b = g[rate + j]
         for i in range(nl):
-            dKl[j, i] += a * ge[i] + b * w * gde[i]
+            dKl[j, i] += a * g[GE + i] + b * w * g[GDE + i]
         for i in range(n):
-            dKl[j, i] += b * de * dw[i]
+            dKl[j, i] += b * de * g[GDW + i]
 
 
 @njit
-def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, G, dKl, gstq, th0, stq):
+def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq):
     """Fill ``dK`` (nq x nq, zeroed here) with dK/dq of :func:`~ctr_fmu._kernels.elastic.elastic_force`.
 
-    ``work``/``work2`` are (4, m_max) scratch arrays, ``dA`` a (MAX_TUBES, nq) and ``G`` an
-    ``(N_GRAD, NL_ELASTIC)`` scratch, ``dKl`` and ``gstq`` local (NL_ELASTIC, NL_ELASTIC) and
+    ``work``/``work2`` are (4, m_max) scratch arrays, ``dA`` a (MAX_TUBES, nq) and ``g`` a flat
+    ``N_GRAD * NL_ELASTIC`` scratch (its rows: :data:`GK0` ...), ``dKl`` and ``gstq`` local (NL_ELASTIC, NL_ELASTIC) and
     (MAX_TUBES, NL_ELASTIC) blocks, ``th0``/``stq`` MAX_TUBES vectors.
     """
     dK[:, :] = 0.0
     for s in range(2 * ip[IP_NT]):
-        _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, G, dKl, gstq, th0, stq)
+        _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq)

@@ -88,7 +88,7 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
     """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
     n_steps = n_frames - n_tubes
     return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
-            np.zeros((N_GRAD, NL_ELASTIC)), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
+            np.zeros(N_GRAD * NL_ELASTIC), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
             np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
             np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
             np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_PAD)))
