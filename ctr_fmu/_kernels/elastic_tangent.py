@@ -74,17 +74,31 @@ def precurvature_second(fp, tube, X):
 
 
 @njit(inline="always")
-def _strain_gradient(g, row, loc, q, ip, b, mode, m, vec, dvec, rate, n):
-    """Value ``vec . q_b[mode]`` of a strain at a moving material point (``g[rate + j] = dX/dD_j``)
-    and its gradient on the local columns, in the row of ``g`` at ``row``: ``vec`` at ``loc``,
-    ``(dvec . q_b[mode]) dX/dD_j`` on the D columns; the row's other columns are left as they are
-    (zero: set once per section or tube)."""
+def _mode_values(q, ip, b, mode, m, v0, v1, v2):
+    """``(v0 . q_b[mode], v1 . q_b[mode], v2 . q_b[mode])`` for three basis vectors of block b (a
+    strain and its first two X-derivatives), in one pass over the coordinates."""
+    off = ip[IP_OFF + b] + mode * m
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for i in range(m):
+        x = q[off + i]
+        s0 += v0[i] * x
+        s1 += v1[i] * x
+        s2 += v2[i] * x
+    return s0, s1, s2
+
+
+@njit(inline="always")
+def _strain_gradient(g, row, loc, m, vec, d, rate, n):
+    """The gradient of a strain ``vec . q_b[mode]`` at a moving material point
+    (``g[rate + j] = dX/dD_j``) on the local columns, in the row of ``g`` at ``row``: ``vec`` at
+    ``loc``, ``d dX/dD_j`` on the D columns (``d = vec' . q_b[mode]``, the strain's X-derivative);
+    the row's other columns are left as they are (zero: set once per section or tube)."""
     for i in range(m):
         g[row + loc + i] = vec[i]
-    d = mode_value(q, ip, b, mode, m, dvec)
     for j in range(n):
         g[row + j] = d * g[rate + j]
-    return mode_value(q, ip, b, mode, m, vec)
 
 
 @njit(inline="always")
@@ -150,20 +164,24 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0 = _strain_gradient(g, GK0, n, q, ip, bb, 0, m, val, der, GRB, n)
+            k0, d0, e0 = _mode_values(q, ip, bb, 0, m, val, der, der2)  # strain, X-derivative, second
+            _strain_gradient(g, GK0, n, m, val, d0, GRB, n)
             k1 = 0.0
             k2 = 0.0
-            d0 = 0.0
             d1 = 0.0
             d2 = 0.0
+            e1 = 0.0
+            e2 = 0.0
             if width == 3:
-                k1 = _strain_gradient(g, GK1, n + m, q, ip, bb, 1, m, val, der, GRB, n)
-                k2 = _strain_gradient(g, GK2, n + 2 * m, q, ip, bb, 2, m, val, der, GRB, n)
+                k1, d1, e1 = _mode_values(q, ip, bb, 1, m, val, der, der2)
+                k2, d2, e2 = _mode_values(q, ip, bb, 2, m, val, der, der2)
+                _strain_gradient(g, GK1, n + m, m, val, d1, GRB, n)
+                _strain_gradient(g, GK2, n + 2 * m, m, val, d2, GRB, n)
             if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
-                d0 = _strain_gradient(g, GD0, n, q, ip, bb, 0, m, der, der2, GRB, n)
+                _strain_gradient(g, GD0, n, m, der, e0, GRB, n)
                 if width == 3:
-                    d1 = _strain_gradient(g, GD1, n + m, q, ip, bb, 1, m, der, der2, GRB, n)
-                    d2 = _strain_gradient(g, GD2, n + 2 * m, q, ip, bb, 2, m, der, der2, GRB, n)
+                    _strain_gradient(g, GD1, n + m, m, der, e1, GRB, n)
+                    _strain_gradient(g, GD2, n + 2 * m, m, der, e2, GRB, n)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
             mx = GJb * k0
@@ -206,14 +224,17 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     g[GT1 + j] = 0.0
                     g[GT2 + j] = 0.0
                     g[GTH + j] = 0.0
-                t1 = _strain_gradient(g, GT1, lt, q, ip, blk, 0, m, tv, td, GRT, n)
+                t1, dt1, ddt1 = _mode_values(q, ip, blk, 0, m, tv, td, td2)
+                _strain_gradient(g, GT1, lt, m, tv, dt1, GRT, n)
                 t2 = 0.0
                 if variant_energy:
-                    t2 = _strain_gradient(g, GT2, lt, q, ip, blk, 0, m, td, td2, GRT, n)
+                    t2 = dt1
+                    _strain_gradient(g, GT2, lt, m, td, ddt1, GRT, n)
                 ct = 1.0
                 st = 0.0
-                if exterior:
-                    theta = th0[t] + _strain_gradient(g, GTH, lt, q, ip, blk, 0, m, ta, tv, GRT, n)
+                if exterior:  # the angle: the antiderivative's value, its X-derivative the strain t1
+                    theta = th0[t] + mode_value(q, ip, blk, 0, m, ta)
+                    _strain_gradient(g, GTH, lt, m, ta, t1, GRT, n)
                     g[GTH + nr + t - bt - 1] = 1.0
                     ct = np.cos(theta)
                     st = np.sin(theta)
