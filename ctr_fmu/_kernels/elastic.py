@@ -93,7 +93,7 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
                 d1 = mode_value(q, ip, bb, 1, m, der)
                 d2 = mode_value(q, ip, bb, 2, m, der)
             # the backbone
-            ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
+            ky0, kz0, dky0, dkz0 = precurvature(ip, fp, bt, Xb)
             mx = GJb * k0
             my = EIb * (k1 - ky0)
             mz = EIb * (k2 - kz0)
@@ -124,7 +124,7 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
                     st = np.sin(theta)
                 r1 = ct * k1 + st * k2  # R_x(-theta) k_b
                 r2 = -st * k1 + ct * k2
-                ay0, az0, day0, daz0 = precurvature(fp, t, Xt)
+                ay0, az0, day0, daz0 = precurvature(ip, fp, t, Xt)
                 GJ = tube_constant(fp, t, FP_GJ)
                 EI = tube_constant(fp, t, FP_EI)
                 nx = GJ * (k0 + t1)

@@ -20,7 +20,6 @@ the angle (:func:`~ctr_fmu._kernels.strain.angle_hessian`).
 
 import numpy as np
 
-from ..model.robot import MAX_PRECURVATURE_TERMS
 from ._jit import njit
 from .layout import (
     FP_EI,
@@ -32,13 +31,13 @@ from .layout import (
     IP_N,
     IP_NT,
     IP_OFF,
+    IP_PCN,
     IP_SB0,
     IP_SBB,
     MAX_TUBES,
     PC_STRIDE,
     length_rate,
     point_rate,
-    precurvature,
     section_span,
     tube_constant,
 )
@@ -57,20 +56,23 @@ N_GRAD = 28
 
 
 @njit(inline="always")
-def precurvature_second(fp, tube, X):
-    """``(d^2 k_y/dX^2, d^2 k_z/dX^2)`` of ``tube``'s precurvature (layout.precurvature's k'')."""
+def _precurvature_terms(ip, fp, tube, X):
+    """``(k_y, k_z)`` of ``tube``'s precurvature at X with their first and second X-derivatives, in
+    one pass of Horner's scheme (:func:`~ctr_fmu._kernels.layout.precurvature`, and its k'')."""
     base = FP_PC + PC_STRIDE * tube
     s = X - fp[base]
     if s < 0.0:
-        return 0.0, 0.0
+        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
     k = 0.0
     dk = 0.0
     ddk = 0.0
-    for i in range(MAX_PRECURVATURE_TERMS - 1, -1, -1):
+    for i in range(ip[IP_PCN + tube] - 1, -1, -1):
         ddk = ddk * s + 2.0 * dk
         dk = dk * s + k
         k = k * s + fp[base + 3 + i]
-    return -fp[base + 2] * ddk, fp[base + 1] * ddk
+    ca = fp[base + 1]
+    sa = fp[base + 2]
+    return -sa * k, ca * k, -sa * dk, ca * dk, -sa * ddk, ca * ddk
 
 
 @njit(inline="always")
@@ -183,7 +185,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     _strain_gradient(g, GD1, n + m, m, der, e1, GRB, n)
                     _strain_gradient(g, GD2, n + 2 * m, m, der, e2, GRB, n)
             # the backbone
-            ky0, kz0, dky0, dkz0 = precurvature(fp, bt, Xb)
+            ky0, kz0, dky0, dkz0, ddky0, ddkz0 = _precurvature_terms(ip, fp, bt, Xb)
             mx = GJb * k0
             my = EIb * (k1 - ky0)
             mz = EIb * (k2 - kz0)
@@ -204,7 +206,6 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             if variant_energy:
                 e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
                 de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
-                ddky0, ddkz0 = precurvature_second(fp, bt, Xb)
                 c0 = my * dky0 + mz * dkz0
                 c1 = my * ddky0 + mz * ddkz0
                 for j in range(nl):
@@ -240,7 +241,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     st = np.sin(theta)
                 r1 = ct * k1 + st * k2
                 r2 = -st * k1 + ct * k2
-                ay0, az0, day0, daz0 = precurvature(fp, t, Xt)
+                ay0, az0, day0, daz0, dday0, ddaz0 = _precurvature_terms(ip, fp, t, Xt)
                 GJ = tube_constant(fp, t, FP_GJ)
                 EI = tube_constant(fp, t, FP_EI)
                 nx = GJ * (k0 + t1)
@@ -299,7 +300,6 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     de = nx * (d0 + t2) + ny * (s1 - day0) + nz * (s2 - daz0)
                     u1 = -st * d1 + ct * d2
                     u2 = ct * d1 + st * d2
-                    dday0, ddaz0 = precurvature_second(fp, t, Xt)
                     c0 = ny * day0 + nz * daz0
                     for j in range(nl):
                         gth = g[GTH + j]

@@ -49,7 +49,8 @@ IP_BW = IP_BSEC + MAX_BLOCKS  # per block: strain modes (1 or 3)
 IP_EXA = IP_BW + MAX_BLOCKS  # angle index of A_{p,t}: IP_EXA + p MAX_TUBES + t
 IP_EXI = IP_EXA + MAX_TUBES * MAX_TUBES  # angle index of the interface angle at the end of tube p
 IP_EX = IP_EXI + MAX_TUBES  # per angle: first term, number of terms
-IP_SIZE = IP_EX + 2 * MAX_ANGLES  # then the terms' block ids
+IP_PCN = IP_EX + 2 * MAX_ANGLES  # per tube: terms of its precurvature polynomial, up to the last nonzero
+IP_SIZE = IP_PCN + MAX_TUBES  # then the terms' block ids
 
 # fp entries
 TUBE_STRIDE = 3
@@ -270,6 +271,7 @@ def model_arrays(robot: Robot) -> ModelArrays:
         fp[base + 1] = np.cos(pc.plane_angle)
         fp[base + 2] = np.sin(pc.plane_angle)
         fp[base + 3:base + 3 + len(pc.coefficients)] = pc.coefficients
+        ip[IP_PCN + j] = len(np.trim_zeros(np.asarray(pc.coefficients, dtype=float), "b"))
     k = 0
     for p in range(n):
         for t in range(p + 1, n):
@@ -335,8 +337,9 @@ def length_rate(fp, s, j):
 
 
 @njit(inline="always")
-def precurvature(fp, tube, X):
-    """``(k_y, k_z, dk_y/dX, dk_z/dX)`` of ``tube`` (0-based, outermost first) at its material abscissa X."""
+def precurvature(ip, fp, tube, X):
+    """``(k_y, k_z, dk_y/dX, dk_z/dX)`` of ``tube`` (0-based, outermost first) at its material abscissa X
+    (Horner's scheme over the polynomial's terms up to its last nonzero one, ``ip[IP_PCN + tube]``)."""
     base = FP_PC + PC_STRIDE * tube
     s = X - fp[base]
     if s.real < 0.0:
@@ -344,7 +347,7 @@ def precurvature(fp, tube, X):
         return z, z, z, z
     k = 0.0 * s
     dk = 0.0 * s
-    for i in range(MAX_PRECURVATURE_TERMS - 1, -1, -1):
+    for i in range(ip[IP_PCN + tube] - 1, -1, -1):
         dk = dk * s + k
         k = k * s + fp[base + 3 + i]
     ca = fp[base + 1]
