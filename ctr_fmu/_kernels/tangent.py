@@ -82,6 +82,9 @@ NL_PAD = vector_padded(NL_MAX)  # the workspaces' width for them
 RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
 N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
 V_ROWS = 28  # rows of the small vector scratch ``v``
+# the flat scratch ``wacc`` of the backward sweep: four (6, NL_PAD) blocks, the transposes of a
+# section's summed factors on J_0 and on dLs_N (W_J, W_L) and of a step's factors A and B
+FW_J, FW_L, FW_A, FW_B = 0, 6 * NL_PAD, 12 * NL_PAD, 18 * NL_PAD
 
 
 def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
@@ -91,7 +94,7 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
             np.zeros(N_GRAD * NL_ELASTIC), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
             np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
             np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
-            np.zeros((4, NL_MAX, 6)), np.zeros((6, 6 + NL_PAD)))
+            np.zeros(4 * 6 * NL_PAD), np.zeros((6, 6 + NL_PAD)))
 
 
 @njit(inline="always")
@@ -519,10 +522,13 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
 
 
 @njit(inline="always")
-def _step_wrench_rows(TG, mu, g, nl, A, B):
+def _step_wrench_rows(TG, mu, g, nl, w):
     """The rows of a step's term ``(T G)^T dmu``, ``dmu = C(mu) J + Ad_g^T dLs``, as two (nl x 6)
     factors: ``A = (T G)^T C(mu)`` (``C(mu) x = ad_x^T mu``) acting on the node Jacobian, and
-    ``B = (T G)^T Ad_g^T`` acting on the spatial wrench's derivative ``dLs``."""
+    ``B = (T G)^T Ad_g^T`` acting on the spatial wrench's derivative ``dLs``. Both are stored
+    transposed in the flat scratch ``w`` (:data:`FW_A`, :data:`FW_B`: six rows NL_PAD apart, so
+    that the loop over the columns l runs as a vector loop), and ``B`` is added to the section's
+    sum ``W_L^T`` (:data:`FW_L`)."""
     w0, w1, w2, u0, u1, u2 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
     g00, g01, g02 = g[0, 0], g[0, 1], g[0, 2]
@@ -531,43 +537,59 @@ def _step_wrench_rows(TG, mu, g, nl, A, B):
     for l in range(nl):
         t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
         # C^T t = [t_w x mu_w + t_v x mu_v; t_w x mu_v]
-        A[l, 0] = t1 * w2 - t2 * w1 + t4 * u2 - t5 * u1
-        A[l, 1] = t2 * w0 - t0 * w2 + t5 * u0 - t3 * u2
-        A[l, 2] = t0 * w1 - t1 * w0 + t3 * u1 - t4 * u0
-        A[l, 3] = t1 * u2 - t2 * u1
-        A[l, 4] = t2 * u0 - t0 * u2
-        A[l, 5] = t0 * u1 - t1 * u0
+        w[FW_A + l] = t1 * w2 - t2 * w1 + t4 * u2 - t5 * u1
+        w[FW_A + NL_PAD + l] = t2 * w0 - t0 * w2 + t5 * u0 - t3 * u2
+        w[FW_A + 2 * NL_PAD + l] = t0 * w1 - t1 * w0 + t3 * u1 - t4 * u0
+        w[FW_A + 3 * NL_PAD + l] = t1 * u2 - t2 * u1
+        w[FW_A + 4 * NL_PAD + l] = t2 * u0 - t0 * u2
+        w[FW_A + 5 * NL_PAD + l] = t0 * u1 - t1 * u0
         # (Ad_g^T)^T t = [R t_w; r x (R t_w) + R t_v]
         a0 = g00 * t0 + g01 * t1 + g02 * t2
         a1 = g10 * t0 + g11 * t1 + g12 * t2
         a2 = g20 * t0 + g21 * t1 + g22 * t2
-        B[l, 0] = a0
-        B[l, 1] = a1
-        B[l, 2] = a2
-        B[l, 3] = r1 * a2 - r2 * a1 + g00 * t3 + g01 * t4 + g02 * t5
-        B[l, 4] = r2 * a0 - r0 * a2 + g10 * t3 + g11 * t4 + g12 * t5
-        B[l, 5] = r0 * a1 - r1 * a0 + g20 * t3 + g21 * t4 + g22 * t5
+        b3 = r1 * a2 - r2 * a1 + g00 * t3 + g01 * t4 + g02 * t5
+        b4 = r2 * a0 - r0 * a2 + g10 * t3 + g11 * t4 + g12 * t5
+        b5 = r0 * a1 - r1 * a0 + g20 * t3 + g21 * t4 + g22 * t5
+        w[FW_B + l] = a0
+        w[FW_B + NL_PAD + l] = a1
+        w[FW_B + 2 * NL_PAD + l] = a2
+        w[FW_B + 3 * NL_PAD + l] = b3
+        w[FW_B + 4 * NL_PAD + l] = b4
+        w[FW_B + 5 * NL_PAD + l] = b5
+        w[FW_L + l] += a0
+        w[FW_L + NL_PAD + l] += a1
+        w[FW_L + 2 * NL_PAD + l] += a2
+        w[FW_L + 3 * NL_PAD + l] += b3
+        w[FW_L + 4 * NL_PAD + l] += b4
+        w[FW_L + 5 * NL_PAD + l] += b5
 
 
 @njit(inline="always")
-def _accumulate_factor(X, Phi, Lam, W, H, nl, nc):
-    """``W += X Phi`` (nl x 6) and ``H[:, :nc] += X Lam`` (local columns): a factor ``X`` applied to
-    ``Phi J_0 + Lam``."""
+def _accumulate_factor(w, X, Phi, Lam, H, nl, nc):
+    """``W_J += X Phi`` (nl x 6, stored transposed at :data:`FW_J` of ``w``) and
+    ``H[:, :nc] += X Lam`` (local columns): the factor stored transposed at ``X`` in ``w``
+    (:func:`_step_wrench_rows`) applied to ``Phi J_0 + Lam``."""
+    for c in range(6):  # W_J^T = Phi^T X^T + W_J^T, row by row
+        p0, p1, p2, p3, p4, p5 = Phi[0, c], Phi[1, c], Phi[2, c], Phi[3, c], Phi[4, c], Phi[5, c]
+        oc = FW_J + c * NL_PAD
+        for l in range(nl):
+            w[oc + l] += (p0 * w[X + l] + p1 * w[X + NL_PAD + l] + p2 * w[X + 2 * NL_PAD + l]
+                          + p3 * w[X + 3 * NL_PAD + l] + p4 * w[X + 4 * NL_PAD + l] + p5 * w[X + 5 * NL_PAD + l])
     for l in range(nl):
-        x0, x1, x2, x3, x4, x5 = X[l, 0], X[l, 1], X[l, 2], X[l, 3], X[l, 4], X[l, 5]
-        for c in range(6):
-            W[l, c] += x0 * Phi[0, c] + x1 * Phi[1, c] + x2 * Phi[2, c] + x3 * Phi[3, c] + x4 * Phi[4, c] + x5 * Phi[5, c]
+        x0, x1, x2 = w[X + l], w[X + NL_PAD + l], w[X + 2 * NL_PAD + l]
+        x3, x4, x5 = w[X + 3 * NL_PAD + l], w[X + 4 * NL_PAD + l], w[X + 5 * NL_PAD + l]
         for c in range(nc):
             H[l, c] += x0 * Lam[0, c] + x1 * Lam[1, c] + x2 * Lam[2, c] + x3 * Lam[3, c] + x4 * Lam[4, c] + x5 * Lam[5, c]
 
 
 @njit
-def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, WJ, jac):
+def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, w, jac):
     """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
     ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
     of the wrench, ``[dr x F; 0]`` with ``dr = R J^v``, and the grid terms on the D columns (those of
     :func:`_node_gravity_tangent`) go to ``S = SG[:, :6]`` (times ``J_0``) and ``sigma = SG[:, 6:]``
-    (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``WJ`` (times ``J_0``) and to
+    (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``W_J`` (times ``J_0``; stored
+    transposed at :data:`FW_J` of ``w``) and to
     ``jac`` (local columns). ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
     F0, F1, F2 = sw * h * grav[0], sw * h * grav[1], sw * h * grav[2]
     _add_point_wrench(g, F0, F1, F2, Ls)
@@ -582,7 +604,7 @@ def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, WJ, 
         gd = sw * (grav[0] * d0 + grav[1] * d1 + grav[2] * d2)
         for col in range(n):
             if c < 6:
-                WJ[col, c] += rate[col] * gd
+                w[FW_J + c * NL_PAD + col] += rate[col] * gd
             else:
                 jac[col, _glob(c - 6, off, n)] -= rate[col] * gd
     for col in range(n):
@@ -621,19 +643,16 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
     H = Hl[0]
     U = Hl[1]
     Dm = Hl[2]
-    WJ = wacc[0]
-    WL = wacc[1]
-    A = wacc[2]
-    B = wacc[3]
     S = SG[:, :6]
     sigma = SG[:, 6:]
     rate = v[8]  # dh/dD_j of the section's grid
     for j in range(n):
         rate[j] = length_rate(fp, s, j) / N
+    for c in range(6):
+        for l in range(nl):
+            wacc[FW_J + c * NL_PAD + l] = 0.0
+            wacc[FW_L + c * NL_PAD + l] = 0.0
     for l in range(nl):
-        for c in range(6):
-            WJ[l, c] = 0.0
-            WL[l, c] = 0.0
         for c in range(nlp):
             H[l, c] = 0.0
     for r in range(6):
@@ -704,16 +723,13 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
                 for lc in range(nlp):
                     H[lr, lc] += al * U[a, lc] + c * (vb * U[6, lc] - va * U[7, lc])
         # (T G)^T dmu, split: A_k on J_k = Phi_k J_0 + Lam_k, B_k on dLs_k = dLs_N + S_k J_0 + sigma_k
-        _step_wrench_rows(TG, mu, g, nl, A, B)
-        _accumulate_factor(A, Phi, Lam, WJ, H, nl, nlp)
+        _step_wrench_rows(TG, mu, g, nl, wacc)
+        _accumulate_factor(wacc, FW_A, Phi, Lam, H, nl, nlp)
         if mu_line != 0.0:
-            _accumulate_factor(B, S, sigma, WJ, H, nl, nlp)
-        for l in range(nl):
-            for c in range(6):
-                WL[l, c] += B[l, c]
-        if mu_line != 0.0:
-            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, off, Ls, SG, WJ, jac)
-    # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= WJ J_0 + WL dLs_N;
+            _accumulate_factor(wacc, FW_B, S, sigma, H, nl, nlp)
+            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, off, Ls, SG, wacc,
+                                jac)
+    # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= W_J J_0 + W_L dLs_N;
     # then dLs_0 = dLs_N + S J_0 + sigma
     for lr in range(nl):
         rr = _glob(lr, off, n)
@@ -727,7 +743,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         for j in range(nq):
             acc = 0.0
             for c in range(6):
-                acc += WJ[l, c] * J0[c, j] + WL[l, c] * dLs[c, j]
+                acc += wacc[FW_J + c * NL_PAD + l] * J0[c, j] + wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
             jac[rr, j] -= acc
     if mu_line != 0.0:
         for r in range(6):
