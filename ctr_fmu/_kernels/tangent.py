@@ -72,7 +72,7 @@ from .layout import (
     vector_padded,
 )
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
-from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
+from .strain import GAUSS, angle_gradient, angle_hessian, block_basis
 
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
@@ -453,9 +453,16 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
     wb = work[1]
     block_basis(ip, fp, block, Xa, wa[0], wa[1], wa[2], wa[3])
     block_basis(ip, fp, block, Xb, wb[0], wb[1], wb[2], wb[3])
-    for a in range(3):
-        dda[a] = mode_value(q, ip, block, a, m, wa[2])
-        ddb[a] = mode_value(q, ip, block, a, m, wb[2])
+    for a in range(3):  # xi''(X) at both Gauss points, in one pass over the mode's coordinates
+        off = ip[IP_OFF + block] + a * m
+        sa = 0.0
+        sb = 0.0
+        for i in range(m):
+            x = q[off + i]
+            sa += wa[2][i] * x
+            sb += wb[2][i] * x
+        dda[a] = sa
+        ddb[a] = sb
     for j in range(n):
         ca[j] = point_rate(fp, s, fa, p, j)
         cb[j] = point_rate(fp, s, fb, p, j)
@@ -476,17 +483,28 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
     for l in range(nl):
         U[6, l] = (U[0, l] + U[3, l]) * n0 + (U[1, l] + U[4, l]) * n1 + (U[2, l] + U[5, l]) * n2
         U[7, l] = (U[3, l] * ra0 - U[0, l] * rb0) + (U[4, l] * ra1 - U[1, l] * rb1) + (U[5, l] * ra2 - U[2, l] * rb2)
-    # block-block: only the cross term, c W_ij (e_a x e_b) . nu_w, W = va vb^T - vb va^T, zero for a == b
+    # block-block: only the cross term, c W_ij (e_a x e_b) . nu_w, W = va vb^T - vb va^T, zero for a == b:
+    # the pairs (a, b) = (0, 1), (1, 2), (2, 0) take nu_2, nu_0, nu_1, and (b, a) the opposite sign
     for i in range(m):
         va_i = row[TR_VA + i]
         vb_i = row[TR_VA + TR_MMAX + i]
+        r0 = n + i
+        r1 = r0 + m
+        r2 = r1 + m
         for jj in range(m):
             W = c * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
-            for a in range(3):
-                b = (a + 1) % 3  # e_a x e_b = e_(3-a-b); the pair (b, a) has the opposite sign
-                val = W * nu[3 - a - b]
-                H[n + a * m + i, n + b * m + jj] += val
-                H[n + b * m + i, n + a * m + jj] -= val
+            j0 = n + jj
+            j1 = j0 + m
+            j2 = j1 + m
+            v2 = W * n2
+            v0 = W * n0
+            v1 = W * n1
+            H[r0, j1] += v2
+            H[r1, j0] -= v2
+            H[r1, j2] += v0
+            H[r2, j1] -= v0
+            H[r2, j0] += v1
+            H[r0, j2] -= v1
     # (D, D) entries
     for j in range(n):
         for l in range(j, n):
