@@ -25,7 +25,10 @@ __all__ = ["apply_inverse", "broyden_update", "constrained_step", "lu_substitute
 @njit
 def lu_substitute(lu, piv, b):
     """``b <- A^-1 b`` in place for ``A = P L U`` as LAPACK ``getrf`` leaves it (``lu``: unit lower
-    L below the diagonal, U on and above; ``piv``: 0-based row interchanges, applied in order)."""
+    L below the diagonal, U on and above, column-major; ``piv``: 0-based row interchanges, applied in
+    order). Both triangular solves go column by column, so that their inner loops run down a
+    contiguous column of ``lu`` and update independent entries of ``b`` (a vector loop), where a
+    row-by-row solve reads ``lu`` across its columns and sums one dot product at a time."""
     n = lu.shape[0]
     for i in range(n):
         p = piv[i]
@@ -33,16 +36,15 @@ def lu_substitute(lu, piv, b):
             t = b[i]
             b[i] = b[p]
             b[p] = t
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= lu[i, k] * b[k]
-        b[i] = s
-    for i in range(n - 1, -1, -1):
-        s = b[i]
-        for k in range(i + 1, n):
-            s -= lu[i, k] * b[k]
-        b[i] = s / lu[i, i]
+    for k in range(n):  # L y = P b
+        bk = b[k]
+        for i in range(k + 1, n):
+            b[i] -= lu[i, k] * bk
+    for k in range(n - 1, -1, -1):  # U x = y
+        bk = b[k] / lu[k, k]
+        b[k] = bk
+        for i in range(k):
+            b[i] -= lu[i, k] * bk
 
 
 @njit
