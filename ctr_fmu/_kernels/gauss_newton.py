@@ -26,9 +26,9 @@ __all__ = ["apply_inverse", "broyden_update", "constrained_step", "lu_substitute
 def lu_substitute(lu, piv, b):
     """``b <- A^-1 b`` in place for ``A = P L U`` as LAPACK ``getrf`` leaves it (``lu``: unit lower
     L below the diagonal, U on and above, column-major; ``piv``: 0-based row interchanges, applied in
-    order). Both triangular solves go column by column, so that their inner loops run down a
-    contiguous column of ``lu`` and update independent entries of ``b`` (a vector loop), where a
-    row-by-row solve reads ``lu`` across its columns and sums one dot product at a time."""
+    order). Both triangular solves go column by column: their inner loops run down a contiguous
+    column of ``lu`` and update independent entries of ``b``, where a row-by-row solve reads ``lu``
+    across its columns and sums each entry as one chain of dependent subtractions."""
     n = lu.shape[0]
     for i in range(n):
         p = piv[i]
