@@ -24,24 +24,22 @@ from ._jit import njit
 from .layout import (
     FP_EI,
     FP_GJ,
-    FP_PC,
     IP_BW,
     IP_EXA,
     IP_M,
     IP_N,
     IP_NT,
     IP_OFF,
-    IP_PCN,
     IP_SB0,
     IP_SBB,
     MAX_TUBES,
-    PC_STRIDE,
     length_rate,
     point_rate,
+    precurvature_derivatives,
     section_span,
     tube_constant,
 )
-from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
+from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value, mode_values
 
 NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * 9  # >= N + (N + 2) m_max + N - 1: a section's local columns
 # the rows of the flat gradient scratch ``g``, one per differentiated quantity of a Gauss point
@@ -50,45 +48,9 @@ NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * 9  # >= N + (N + 2) m_max + N - 1
 # X-derivative (E, DE), an inner tube's angle, strains and moments (TH, T1, T2, R1, R2, NX..NZ), the
 # weighted axial moment, coupling and sliding terms (WN, TQ, SL), and the D columns' rates: 1/2
 # dh/dD (DW), dX/dD of the backbone's and of the tube's material point (RB, RT)
-(GK0, GK1, GK2, GD0, GD1, GD2, GMX, GMY, GMZ, GE, GDE, GM0, GM1, GM2, GTH, GT1, GT2, GR1, GR2, GNX, GNY, GNZ,
- GWN, GTQ, GSL, GDW, GRB, GRT) = [NL_ELASTIC * k for k in range(28)]
 N_GRAD = 28
-
-
-@njit(inline="always")
-def _precurvature_terms(ip, fp, tube, X):
-    """``(k_y, k_z)`` of ``tube``'s precurvature at X with their first and second X-derivatives, in
-    one pass of Horner's scheme (:func:`~ctr_fmu._kernels.layout.precurvature`, and its k'')."""
-    base = FP_PC + PC_STRIDE * tube
-    s = X - fp[base]
-    if s < 0.0:
-        return 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
-    k = 0.0
-    dk = 0.0
-    ddk = 0.0
-    for i in range(ip[IP_PCN + tube] - 1, -1, -1):
-        ddk = ddk * s + 2.0 * dk
-        dk = dk * s + k
-        k = k * s + fp[base + 3 + i]
-    ca = fp[base + 1]
-    sa = fp[base + 2]
-    return -sa * k, ca * k, -sa * dk, ca * dk, -sa * ddk, ca * ddk
-
-
-@njit(inline="always")
-def _mode_values(q, ip, b, mode, m, v0, v1, v2):
-    """``(v0 . q_b[mode], v1 . q_b[mode], v2 . q_b[mode])`` for three basis vectors of block b (a
-    strain and its first two X-derivatives), in one pass over the coordinates."""
-    off = ip[IP_OFF + b] + mode * m
-    s0 = 0.0
-    s1 = 0.0
-    s2 = 0.0
-    for i in range(m):
-        x = q[off + i]
-        s0 += v0[i] * x
-        s1 += v1[i] * x
-        s2 += v2[i] * x
-    return s0, s1, s2
+(GK0, GK1, GK2, GD0, GD1, GD2, GMX, GMY, GMZ, GE, GDE, GM0, GM1, GM2, GTH, GT1, GT2, GR1, GR2, GNX, GNY, GNZ,
+ GWN, GTQ, GSL, GDW, GRB, GRT) = [NL_ELASTIC * k for k in range(N_GRAD)]
 
 
 @njit(inline="always")
@@ -166,7 +128,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0, d0, e0 = _mode_values(q, ip, bb, 0, m, val, der, der2)  # strain, X-derivative, second
+            k0, d0, e0 = mode_values(q, ip, bb, 0, m, work)  # strain, X-derivative, second
             _strain_gradient(g, GK0, n, m, val, d0, GRB, n)
             k1 = 0.0
             k2 = 0.0
@@ -175,8 +137,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             e1 = 0.0
             e2 = 0.0
             if width == 3:
-                k1, d1, e1 = _mode_values(q, ip, bb, 1, m, val, der, der2)
-                k2, d2, e2 = _mode_values(q, ip, bb, 2, m, val, der, der2)
+                k1, d1, e1 = mode_values(q, ip, bb, 1, m, work)
+                k2, d2, e2 = mode_values(q, ip, bb, 2, m, work)
                 _strain_gradient(g, GK1, n + m, m, val, d1, GRB, n)
                 _strain_gradient(g, GK2, n + 2 * m, m, val, d2, GRB, n)
             if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
@@ -185,7 +147,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     _strain_gradient(g, GD1, n + m, m, der, e1, GRB, n)
                     _strain_gradient(g, GD2, n + 2 * m, m, der, e2, GRB, n)
             # the backbone
-            ky0, kz0, dky0, dkz0, ddky0, ddkz0 = _precurvature_terms(ip, fp, bt, Xb)
+            ky0, kz0, dky0, dkz0, ddky0, ddkz0 = precurvature_derivatives(ip, fp, bt, Xb)
             mx = GJb * k0
             my = EIb * (k1 - ky0)
             mz = EIb * (k2 - kz0)
@@ -225,7 +187,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     g[GT1 + j] = 0.0
                     g[GT2 + j] = 0.0
                     g[GTH + j] = 0.0
-                t1, dt1, ddt1 = _mode_values(q, ip, blk, 0, m, tv, td, td2)
+                t1, dt1, ddt1 = mode_values(q, ip, blk, 0, m, work2)
                 _strain_gradient(g, GT1, lt, m, tv, dt1, GRT, n)
                 t2 = 0.0
                 if variant_energy:
@@ -241,7 +203,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     st = np.sin(theta)
                 r1 = ct * k1 + st * k2
                 r2 = -st * k1 + ct * k2
-                ay0, az0, day0, daz0, dday0, ddaz0 = _precurvature_terms(ip, fp, t, Xt)
+                ay0, az0, day0, daz0, dday0, ddaz0 = precurvature_derivatives(ip, fp, t, Xt)
                 GJ = tube_constant(fp, t, FP_GJ)
                 EI = tube_constant(fp, t, FP_EI)
                 nx = GJ * (k0 + t1)

@@ -337,22 +337,32 @@ def length_rate(fp, s, j):
 
 
 @njit(inline="always")
-def precurvature(ip, fp, tube, X):
-    """``(k_y, k_z, dk_y/dX, dk_z/dX)`` of ``tube`` (0-based, outermost first) at its material abscissa X
-    (Horner's scheme over the polynomial's terms up to its last nonzero one, ``ip[IP_PCN + tube]``)."""
+def precurvature_derivatives(ip, fp, tube, X):
+    """``(k_y, k_z, dk_y/dX, dk_z/dX, d2k_y/dX2, d2k_z/dX2)`` of ``tube`` (0-based, outermost first) at
+    its material abscissa X: Horner's scheme over the polynomial's terms up to its last nonzero one
+    (``ip[IP_PCN + tube]``), the value and both derivatives in one pass."""
     base = FP_PC + PC_STRIDE * tube
     s = X - fp[base]
     if s.real < 0.0:
         z = 0.0 * s
-        return z, z, z, z
+        return z, z, z, z, z, z
     k = 0.0 * s
     dk = 0.0 * s
+    ddk = 0.0 * s
     for i in range(ip[IP_PCN + tube] - 1, -1, -1):
+        ddk = ddk * s + 2.0 * dk
         dk = dk * s + k
         k = k * s + fp[base + 3 + i]
     ca = fp[base + 1]
     sa = fp[base + 2]
-    return -sa * k, ca * k, -sa * dk, ca * dk
+    return -sa * k, ca * k, -sa * dk, ca * dk, -sa * ddk, ca * ddk
+
+
+@njit(inline="always")
+def precurvature(ip, fp, tube, X):
+    """``(k_y, k_z, dk_y/dX, dk_z/dX)`` of ``tube`` at X (:func:`precurvature_derivatives`)."""
+    ky, kz, dky, dkz, _, _ = precurvature_derivatives(ip, fp, tube, X)
+    return ky, kz, dky, dkz
 
 
 VECTOR_WIDTH = 8  # doubles per padded group of local columns (docs/benchmarks.md, session 10)

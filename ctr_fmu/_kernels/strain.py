@@ -47,6 +47,24 @@ def mode_value(q, ip, b, mode, m, vec):
     return s
 
 
+@njit(inline="always")
+def mode_values(q, ip, b, mode, m, basis):
+    """``(phi . q_block[mode], phi' . q_block[mode], phi'' . q_block[mode])`` for the basis rows
+    ``basis[0:3]`` of block ``b`` as :func:`block_basis` leaves them (values, first and second
+    X-derivatives): a strain and its two X-derivatives in one pass over the coordinates."""
+    off = ip[IP_OFF + b] + mode * m
+    v, d, dd = basis[0], basis[1], basis[2]
+    s0 = 0.0 * q[0]
+    s1 = 0.0 * q[0]
+    s2 = 0.0 * q[0]
+    for i in range(m):
+        x = q[off + i]
+        s0 += v[i] * x
+        s1 += d[i] * x
+        s2 += dd[i] * x
+    return s0, s1, s2
+
+
 @njit
 def angle_value(q, ip, fp, e, work):
     """Value of angle ``e`` of the angle table (docs/ntubes.md §5.2):
