@@ -19,7 +19,8 @@ import numpy as np
 
 from ._jit import njit
 
-__all__ = ["apply_inverse", "broyden_update", "constrained_step", "lu_substitute", "push_inverse_update"]
+__all__ = ["apply_inverse", "broyden_update", "constrained_step", "lu_substitute", "push_inverse_update", "push_step_update",
+           "secant_update"]
 
 
 @njit
@@ -81,6 +82,51 @@ def push_inverse_update(lu, piv, S, Z, k, s, y, work):
         S[k, p] = s[p]
         Z[k, p] = (s[p] - work[p]) / den
     return True
+
+
+@njit
+def push_step_update(lu, piv, S, Z, k, s, f_new, step):
+    """Broyden's good update after the full step ``s = -H_k f``, recorded as update ``k``, and the
+    next full step ``step = -H_{k+1} f_new``, with one application of ``H_k`` where
+    :func:`push_inverse_update` and :func:`apply_inverse` take two (Kelley 1995, §7.3): with
+    ``w = H_k f_new``, ``H_k y = w + s`` (``y = f_new - f``), so
+
+        z_k = -w / (s.s + s.w),        H_{k+1} f_new = w + z_k (s.w) = w (s.s) / (s.s + s.w).
+
+    Returns ``False``, recording nothing, where the updated matrix would be singular to working
+    precision (``s^T H_k y`` vanishes); ``step`` is then scratch."""
+    n = s.shape[0]
+    for p in range(n):
+        step[p] = f_new[p]
+    apply_inverse(lu, piv, S, Z, k, step)  # w
+    ss, sw, hh = 0.0, 0.0, 0.0
+    for p in range(n):
+        ss += s[p] * s[p]
+        sw += s[p] * step[p]
+        hh += (step[p] + s[p]) * (step[p] + s[p])
+    den = ss + sw
+    if not abs(den) > 1e-13 * np.sqrt(ss * hh):
+        return False
+    c = -ss / den
+    for p in range(n):
+        S[k, p] = s[p]
+        Z[k, p] = -step[p] / den
+        step[p] *= c
+    return True
+
+
+@njit
+def secant_update(A, s, f_new):
+    """Broyden's good update of ``A`` (n x n) in place after the full step ``s = -A^-1 f``:
+    ``A += (y - A s) s^T / |s|^2`` with ``y - A s = f_new - f + f = f_new``, no product with ``A``."""
+    n = s.shape[0]
+    ss = 0.0
+    for p in range(n):
+        ss += s[p] * s[p]
+    for i in range(n):
+        t = f_new[i] / ss
+        for p in range(n):
+            A[i, p] += t * s[p]
 
 
 @njit(allocates=True)

@@ -22,7 +22,8 @@ keeps for the next warm start.
 import numpy as np
 
 from ._jit import njit
-from .gauss_newton import apply_inverse, broyden_update, constrained_step, push_inverse_update
+from .gauss_newton import (apply_inverse, broyden_update, constrained_step, push_inverse_update, push_step_update,
+                           secant_update)
 from .residual import evaluate, evaluate_with_force_jacobian
 
 __all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_square", "track_readings"]
@@ -63,11 +64,8 @@ def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp,
     S = np.empty((max_iter, m))
     Z = np.empty((max_iter, m))
     f = np.empty(m)
-    f_n = np.empty(m)
+    s = np.empty(m)
     step = np.empty(m)
-    y = np.empty(m)
-    work = np.empty(m)
-    no_force, no_force_rows = np.empty(0), np.empty((m, 0))  # broyden_update without a force part
     q_n = q.copy()
     F_n = F.copy()
     E = evaluate(q, F, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
@@ -75,31 +73,32 @@ def broyden_square(q, F, P, t, row_scale, spatial, grav, variant_energy, ip, fp,
     norm = _norm(f) / scale
     if not np.isfinite(norm):
         return STOPPED, 0, norm, E
+    if norm > tol:
+        for i in range(m):
+            step[i] = -f[i]
+        apply_inverse(lu, piv, S, Z, 0, step)
     it = 0
     while norm > tol:
         if it >= max_iter:
             return STOPPED, it, norm, E
-        for i in range(m):
-            step[i] = -f[i]
-        apply_inverse(lu, piv, S, Z, it, step)
         for i in range(n):
             q_n[nb + i] = q[nb + i] + step[i]
         for i in range(k):
             F_n[i] = F[i] + step[n + i]
         E_n = evaluate(q_n, F_n, spatial, grav, variant_energy, ip, fp, R, frames, traj, ws)
-        _square_rows(R, P, t, row_scale, nb, f_n)
-        norm_n = _norm(f_n) / scale
+        _square_rows(R, P, t, row_scale, nb, f)
+        norm_n = _norm(f) / scale
         if not (np.isfinite(norm_n) and norm_n < (1.0 - SUFFICIENT_DECREASE) * norm):
             return STOPPED, it, norm, E
-        broyden_update(A, step, no_force, f, f_n, no_force_rows, no_force_rows, y)  # y = f_new - f
-        pushed = push_inverse_update(lu, piv, S, Z, it, step, y, work)
+        secant_update(A, step, f)
         q[nb:] = q_n[nb:]
         F[:] = F_n
-        f[:] = f_n
         norm, E = norm_n, E_n
         it += 1
-        if not pushed and norm > tol:
-            return STOPPED, it, norm, E
+        if norm > tol:
+            s[:] = step
+            if not push_step_update(lu, piv, S, Z, it - 1, s, f, step):
+                return STOPPED, it, norm, E
     return CONVERGED, it, norm, E
 
 
