@@ -229,6 +229,41 @@ def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
     assert np.array_equal(S, before[0]) and np.array_equal(Z, before[1])
 
 
+def test_one_solve_broyden_step_is_the_explicit_update_and_its_next_step():
+    """After full steps ``s = -H_k f``, ``push_step_update`` records the same good-Broyden update as
+    the explicit formula ``A + (y - A s) s^T / |s|^2`` (``secant_update``, which leaves out ``A s``),
+    and hands back the next full step ``-A_{k+1}^-1 f_new`` (random well-conditioned matrices)."""
+    from scipy.linalg.lapack import dgetrf
+
+    from ctr_fmu._kernels.gauss_newton import apply_inverse, push_step_update, secant_update
+
+    rng = np.random.default_rng(12)
+    n, k = 8, 5
+    A0 = rng.normal(size=(n, n)) + 4.0 * np.eye(n)
+    lu, piv, _ = dgetrf(A0)
+    S, Z, step = np.zeros((k + 1, n)), np.zeros((k + 1, n)), np.empty(n)
+    A, A_fast = A0.copy(), A0.copy()
+    f = rng.normal(size=n)
+    s = -np.linalg.solve(A0, f)
+    for i in range(k):
+        f_new = rng.normal(size=n)
+        A = A + np.outer(f_new - f - A @ s, s) / float(s @ s)
+        secant_update(A_fast, s, f_new)
+        assert np.allclose(A_fast, A, rtol=0, atol=1e-12 * np.abs(A).max())
+        assert push_step_update(lu, piv, S, Z, i, s, f_new, step)
+        assert np.allclose(step, -np.linalg.solve(A, f_new), rtol=0, atol=1e-10 * np.abs(step).max())
+        b = rng.normal(size=n)
+        x = b.copy()
+        apply_inverse(lu, piv, S, Z, i + 1, x)
+        assert np.allclose(A @ x, b, rtol=0, atol=1e-10)
+        s, f = step.copy(), f_new
+    u = rng.normal(size=n)  # H f_new = -s + u with u orthogonal to s: s^T H y = s . u = 0, a singular update
+    u -= (u @ s) / (s @ s) * s
+    before = S.copy(), Z.copy()
+    assert not push_step_update(lu, piv, S, Z, k, s, A @ (u - s), step)
+    assert np.array_equal(S, before[0]) and np.array_equal(Z, before[1])
+
+
 def test_a_warm_estimate_reports_the_state_it_returns(robot):
     """The warm path hands its last evaluation to the estimate instead of evaluating again: the
     readings, tip and residual of the equilibrium are those of a fresh evaluation at its state."""
