@@ -42,7 +42,7 @@ from .layout import (
     section_span,
     tube_constant,
 )
-from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
+from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value, mode_values
 
 
 @njit(inline="always")
@@ -81,17 +81,14 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
             x = xa + (k + c) * h
             Xb = x + q[bt]
             m = block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            k0 = mode_value(q, ip, bb, 0, m, val)
-            d0 = mode_value(q, ip, bb, 0, m, der)
+            k0, d0, _ = mode_values(q, ip, bb, 0, m, work)  # a strain and its X-derivative in one pass
             k1 = 0.0 * k0
             k2 = 0.0 * k0
             d1 = 0.0 * k0
             d2 = 0.0 * k0
             if width == 3:
-                k1 = mode_value(q, ip, bb, 1, m, val)
-                k2 = mode_value(q, ip, bb, 2, m, val)
-                d1 = mode_value(q, ip, bb, 1, m, der)
-                d2 = mode_value(q, ip, bb, 2, m, der)
+                k1, d1, _ = mode_values(q, ip, bb, 1, m, work)
+                k2, d2, _ = mode_values(q, ip, bb, 2, m, work)
             # the backbone
             ky0, kz0, dky0, dkz0 = precurvature(ip, fp, bt, Xb)
             mx = GJb * k0
@@ -99,12 +96,9 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
             mz = EIb * (k2 - kz0)
             e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
             E += w * e
-            for i in range(m):
-                K[ob + i] += w * mx * val[i]
-            if width == 3:
-                for i in range(m):
-                    K[ob + m + i] += w * my * val[i]
-                    K[ob + 2 * m + i] += w * mz * val[i]
+            M0 = mx  # the backbone's rows take the sum of the moments in its axes, once per point
+            M1 = my
+            M2 = mz
             if variant_energy:
                 de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
                 _grid_terms(fp, s, N, n, f, bt, w, e, de, K)
@@ -114,8 +108,7 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
                 ot = ip[IP_OFF + blk]
                 Xt = x + q[t]
                 mt = block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
-                t1 = mode_value(q, ip, blk, 0, mt, tv)
-                t2 = mode_value(q, ip, blk, 0, mt, td)
+                t1, t2, _ = mode_values(q, ip, blk, 0, mt, work2)
                 ct = 1.0 + 0.0 * k0
                 st = 0.0 * k0
                 if exterior:
@@ -135,12 +128,9 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
                 # the moment in the backbone's axes: R_x(theta) m_t
                 by = ct * ny - st * nz
                 bz = st * ny + ct * nz
-                for i in range(m):
-                    K[ob + i] += w * nx * val[i]
-                if width == 3:
-                    for i in range(m):
-                        K[ob + m + i] += w * by * val[i]
-                        K[ob + 2 * m + i] += w * bz * val[i]
+                M0 += nx
+                M1 += by
+                M2 += bz
                 sl = w * (nx * d0 + by * d1 + bz * d2)  # sliding of tube t along the backbone
                 K[bt] += sl
                 K[t] -= sl
@@ -154,6 +144,12 @@ def _section(q, ip, fp, s, variant_energy, K, work, work2, dth, th0, stq):
                     s2 = -st * d1 + ct * d2 - t1 * r1
                     de = nx * (d0 + t2) + ny * (s1 - day0) + nz * (s2 - daz0)
                     _grid_terms(fp, s, N, n, f, t, w, et, de, K)
+            for i in range(m):
+                K[ob + i] += w * M0 * val[i]
+            if width == 3:
+                for i in range(m):
+                    K[ob + m + i] += w * M1 * val[i]
+                    K[ob + 2 * m + i] += w * M2 * val[i]
     if exterior:
         nq = q.shape[0]
         for t in range(bt + 1, n):
