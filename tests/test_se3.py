@@ -49,3 +49,22 @@ def test_adjoint_identities():
     assert np.allclose(np.linalg.inv(Ad(g)), Ad(inverse(g)))
     # T(om) = Ad_{exp(om)} T(-om)
     assert np.allclose(tangent(om), Ad(g) @ tangent(-om))
+
+
+@pytest.mark.parametrize("scale", [1e-4, 0.05, 0.8, 2.5])
+def test_tangent_transpose_derivative_is_the_derivative_of_T_transpose_mu(scale):
+    """The Jacobian kernel's ``d(T(om)^T mu)/d om`` (its block recursion, docs/model.md §4.3)
+    against central differences of ``T(om)^T mu`` from the closed-form tangent, small to large
+    increments; its (v, v) block is zero."""
+    from ctr_fmu._kernels.tangent import V_ROWS, _tangent_transpose_derivative
+
+    rng = np.random.default_rng(int(scale * 1e4))
+    for _ in range(5):
+        om = rng.normal(size=6) * scale
+        mu = rng.normal(size=6)
+        Dm, v = np.zeros((6, 6)), np.zeros((V_ROWS, 6))
+        _tangent_transpose_derivative(om, mu, Dm, v)
+        h = 1e-6 * max(scale, 1e-2)
+        fd = np.column_stack([(tangent(om + h * e).T @ mu - tangent(om - h * e).T @ mu) / (2 * h) for e in np.eye(6)])
+        assert np.allclose(Dm, fd, rtol=0, atol=1e-7 * np.abs(fd).max())
+        assert np.all(Dm[3:, 3:] == 0.0)

@@ -367,18 +367,13 @@ def _adt_axpy(om, y, coef, mu, out, z):
 
 
 @njit(inline="always")
-def _add_b_matrix(y, M):
-    """``M += B(y)``, the matrix of ``delta -> ad_delta^T y = [y_w x d_w + y_v x d_v; y_v x d_w]``."""
-    for blk in range(3):  # (rows, cols, source) blocks: (w, w, y_w), (w, v, y_v), (v, w, y_v)
-        ro = 0 if blk < 2 else 3
-        co = 3 if blk == 1 else 0
-        so = 0 if blk == 0 else 3
-        M[ro + 0, co + 1] -= y[so + 2]
-        M[ro + 0, co + 2] += y[so + 1]
-        M[ro + 1, co + 0] += y[so + 2]
-        M[ro + 1, co + 2] -= y[so + 0]
-        M[ro + 2, co + 0] -= y[so + 1]
-        M[ro + 2, co + 1] += y[so + 0]
+def _skew_column(y, o, s):
+    """Column s of the cross-product matrix of ``y[o:o + 3]``: ``y x e_s``."""
+    if s == 0:
+        return 0.0, y[o + 2], -y[o + 1]
+    if s == 1:
+        return -y[o + 2], 0.0, y[o]
+    return y[o + 1], -y[o], 0.0
 
 
 @njit
@@ -389,11 +384,16 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
         Dm = B(y1) + A (B(y2) + A (B(y3) + A B(y4))) + c (2 [w; 0])^T,
         c = A (a1' mu + A (a2' mu + A (a3' mu + A a4' mu))),   a_i' = d a_i/d t^2.
+
+    The recursion runs on 3 x 3 blocks: ``B(y) = [[y_w^, y_v^], [y_v^, 0]]``, and for
+    ``om = [k; v]``, ``A [[P, Q], [Q, 0]] = -[[k^ P + v^ Q, k^ Q], [k^ Q, 0]]`` keeps that form, so
+    only P (in ``Dm[:3, :3]``) and Q (in ``Dm[:3, 3:]``) are carried; the last term adds to the
+    first three columns, and the (v, v) block of Dm is zero.
     """
     t2 = om[0] * om[0] + om[1] * om[1] + om[2] * om[2]
     a1, a2, a3, a4 = tangent_coefficients(t2)
     d1, d2, d3, d4 = tangent_coefficient_derivatives(t2)
-    y4, y3, y2, y1, z, cv, col = v[12], v[13], v[14], v[15], v[16], v[17], v[18]
+    y4, y3, y2, y1, z, cv = v[12], v[13], v[14], v[15], v[16], v[17]
     for r in range(6):
         y4[r] = a4 * mu[r]
         cv[r] = d4 * mu[r]
@@ -404,22 +404,29 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
     _adt_axpy(om, y2, a1, mu, y1, z)
     _adt_axpy(om, cv, d1, mu, cv, z)
     ad_transpose(om, cv, z)
-    for r in range(6):
-        cv[r] = z[r]
-        for s in range(6):
-            Dm[r, s] = 0.0
-    _add_b_matrix(y4, Dm)
-    for y in (y3, y2, y1):
-        for s in range(6):  # Dm = A Dm, column by column
-            for r in range(6):
-                col[r] = Dm[r, s]
-            ad_transpose(om, col, z)
-            for r in range(6):
-                Dm[r, s] = z[r]
-        _add_b_matrix(y, Dm)
+    for s in range(3):  # B(y4)
+        Dm[0, s], Dm[1, s], Dm[2, s] = _skew_column(y4, 0, s)
+        Dm[0, 3 + s], Dm[1, 3 + s], Dm[2, 3 + s] = _skew_column(y4, 3, s)
+    k0, k1, k2, v0, v1, v2 = om[0], om[1], om[2], om[3], om[4], om[5]
+    for y in (y3, y2, y1):  # [[P, Q], [Q, 0]] <- A [[P, Q], [Q, 0]] + B(y), column by column
+        for s in range(3):
+            p0, p1, p2 = Dm[0, s], Dm[1, s], Dm[2, s]
+            c0, c1, c2 = Dm[0, 3 + s], Dm[1, 3 + s], Dm[2, 3 + s]
+            e0, e1, e2 = _skew_column(y, 0, s)
+            f0, f1, f2 = _skew_column(y, 3, s)
+            Dm[0, s] = e0 - (k1 * p2 - k2 * p1) - (v1 * c2 - v2 * c1)
+            Dm[1, s] = e1 - (k2 * p0 - k0 * p2) - (v2 * c0 - v0 * c2)
+            Dm[2, s] = e2 - (k0 * p1 - k1 * p0) - (v0 * c1 - v1 * c0)
+            Dm[0, 3 + s] = f0 - (k1 * c2 - k2 * c1)
+            Dm[1, 3 + s] = f1 - (k2 * c0 - k0 * c2)
+            Dm[2, 3 + s] = f2 - (k0 * c1 - k1 * c0)
+    for r in range(3):
+        for s in range(3):
+            Dm[3 + r, s] = Dm[r, 3 + s]
+            Dm[3 + r, 3 + s] = 0.0
     for r in range(6):
         for s in range(3):
-            Dm[r, s] += 2.0 * cv[r] * om[s]
+            Dm[r, s] += 2.0 * z[r] * om[s]
 
 
 @njit
@@ -698,11 +705,15 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         Xb = a0 + (k + GAUSS[1]) * h
         _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work)
         _tangent_transpose_derivative(om, mu, Dm, v)
-        for r in range(6):  # DG = Dm G, in U's rows
+        for r in range(3):  # DG = Dm G, in U's rows (Dm's (v, v) block is zero)
             d0, d1, d2, d3, d4, d5 = Dm[r, 0], Dm[r, 1], Dm[r, 2], Dm[r, 3], Dm[r, 4], Dm[r, 5]
             for lc in range(nlp):
                 U[r, lc] = (d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc] + d3 * G[3, lc] + d4 * G[4, lc]
                             + d5 * G[5, lc])
+        for r in range(3, 6):
+            d0, d1, d2 = Dm[r, 0], Dm[r, 1], Dm[r, 2]
+            for lc in range(nlp):
+                U[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc]
         # G^T (Dm G): D rows directly; block row (a, i) of G^T is (h/2)(va_i + vb_i) e_a^T
         # + c (vb_i (ad_xa e_a)^T - va_i (ad_xb e_a)^T), so three rows per mode serve all i
         for lr in range(n):
