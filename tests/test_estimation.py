@@ -172,7 +172,7 @@ def test_tracking_kernels_are_the_numpy_linearisation():
     on ``getrf`` factors of the shape rows."""
     from scipy.linalg.lapack import dgetrf
 
-    from ctr_fmu._kernels.gauss_newton import broyden_update, constrained_step
+    from ctr_fmu._kernels.gauss_newton import broyden_update, constrained_step, inverse_products
     from ctr_fmu.estimation.readings import linearise
 
     rng = np.random.default_rng(3)
@@ -184,8 +184,9 @@ def test_tracking_kernels_are_the_numpy_linearisation():
     dq, dF = np.empty(n), np.empty(3)
     lu, piv, info = dgetrf(A[4:])
     assert info == 0
-    S, Z = np.zeros((2, n)), np.zeros((2, n))
-    constrained_step(A, B, R, w, m, 4 * np.finfo(float).eps, lu, piv, S, Z, 0, dq, dF)
+    S, Z, X = np.zeros((2, n)), np.zeros((2, n)), np.empty((4, n))
+    inverse_products(lu, piv, S, Z, 0, R, B, X)
+    constrained_step(A, B, R, w, m, 4 * np.finfo(float).eps, X, np.empty((4, 3)), np.empty(4), np.empty((3, 3)), dq, dF)
     u, V, G, Pu = linearise(lambda X: np.linalg.solve(A[4:], X), A, B, R, np.diag(w))
     ref_dF = np.linalg.lstsq(G, -(m + Pu), rcond=None)[0]
     assert np.allclose(dF, ref_dF, rtol=1e-10, atol=0) and np.allclose(dq, u + V @ ref_dF, rtol=1e-10, atol=1e-14)
@@ -197,13 +198,80 @@ def test_tracking_kernels_are_the_numpy_linearisation():
     assert np.allclose(A, ref_A, rtol=1e-13, atol=1e-13) and np.allclose(y, dR, rtol=1e-13, atol=1e-13)
 
 
-def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
-    """``apply_inverse`` after k ``push_inverse_update`` calls solves with the matrix that k explicit
-    good-Broyden updates give (Sherman-Morrison, random well-conditioned matrices); a singular
-    update is refused and leaves the record as it was."""
+@pytest.mark.parametrize("rows", [4, 6])
+def test_small_lstsq_is_numpys_lstsq(rows):
+    """The compiled least squares of the tracking step (one-sided Jacobi SVD) against
+    ``numpy.linalg.lstsq`` and the exact solution: full rank with condition numbers up to 1e12, rank 2 (one singular value
+    at round-off, truncated at ``rcond``: the minimum-norm solution), and a zero matrix; the
+    largest singular value is numpy's."""
+    from ctr_fmu._kernels.gauss_newton import small_lstsq
+
+    rng = np.random.default_rng(rows)
+    eps = np.finfo(float).eps
+    for cond in (1.0, 1e3, 1e8, 1e12):
+        for _ in range(5):
+            U, _ = np.linalg.qr(rng.normal(size=(rows, 3)))
+            W, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+            sv = np.array([1.0, cond ** -0.5, 1.0 / cond]) * 10.0 ** rng.uniform(-3, 3)
+            G, r = (U * sv) @ W.T, rng.normal(size=rows)
+            x, V = np.empty(3), np.empty((3, 3))
+            s_max = small_lstsq(G.copy(), r, eps * rows, V, x)
+            ref, _, _, ref_sv = np.linalg.lstsq(G, r, rcond=eps * rows)
+            assert s_max == pytest.approx(ref_sv[0], rel=1e-13)
+            # against the solution of the G as built: round-off amplified by the condition number,
+            # as numpy's is
+            exact = W @ ((U.T @ r) / sv)
+            for v in (x, ref):
+                assert np.linalg.norm(v - exact) <= (1e-14 * cond + 1e-15) * np.linalg.norm(exact)
+    G = rng.normal(size=(rows, 3))
+    G[:, 2] = G[:, 0] - 2.0 * G[:, 1]  # rank 2
+    r, x, V = rng.normal(size=rows), np.empty(3), np.empty((3, 3))
+    small_lstsq(G.copy(), r, eps * rows, V, x)
+    ref = np.linalg.lstsq(G, r, rcond=eps * rows)[0]
+    assert np.allclose(x, ref, rtol=0, atol=1e-10 * np.abs(ref).max())  # the minimum-norm solution
+    x[:] = 1.0
+    assert small_lstsq(np.zeros((rows, 3)), r, eps * rows, V, x) == 0.0 and np.all(x == 0.0)
+
+
+def test_tracking_update_keeps_the_inverse_products_current():
+    """The tracking iteration's update (``warm._push_tracking_update``) leaves ``X = H_{k+1} [R_s,
+    B_s]^T`` at the new residual, as recomputing it with the recorded update does, and records the
+    good-Broyden update of the shape rows for ``y = R_s(new) - R_s(old) - B_s dF`` (random
+    well-conditioned systems, three updates in a row)."""
     from scipy.linalg.lapack import dgetrf
 
-    from ctr_fmu._kernels.gauss_newton import apply_inverse, lu_substitute, push_inverse_update
+    from ctr_fmu._kernels.gauss_newton import apply_inverse, inverse_products
+    from ctr_fmu._kernels.warm import _push_tracking_update
+
+    rng = np.random.default_rng(9)
+    n, nb = 10, 4
+    As = rng.normal(size=(n, n)) + 5.0 * np.eye(n)
+    lu, piv, _ = dgetrf(As)
+    B, R = rng.normal(size=(nb + n, 3)), rng.normal(size=nb + n)
+    S, Z, X, X_ref, w = np.zeros((3, n)), np.zeros((3, n)), np.empty((4, n)), np.empty((4, n)), np.empty(n)
+    inverse_products(lu, piv, S, Z, 0, R, B, X)
+    A = As.copy()
+    for k in range(3):
+        dq, dF, R_new = rng.normal(size=n), rng.normal(size=3), rng.normal(size=nb + n)
+        assert _push_tracking_update(lu, piv, S, Z, k, dq, dF, R_new, X, w)
+        inverse_products(lu, piv, S, Z, k + 1, R_new, B, X_ref)
+        assert np.allclose(X, X_ref, rtol=0, atol=1e-11 * np.abs(X_ref).max())
+        y = R_new[nb:] - R[nb:] - B[nb:] @ dF
+        A = A + np.outer(y - A @ dq, dq) / float(dq @ dq)
+        b = rng.normal(size=n)
+        x = b.copy()
+        apply_inverse(lu, piv, S, Z, k + 1, x)
+        assert np.allclose(A @ x, b, rtol=0, atol=1e-10)
+        R = R_new
+
+
+def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
+    """``apply_inverse`` after k updates recorded by ``record_update`` (from ``H_k y``) solves with
+    the matrix that k explicit good-Broyden updates give (Sherman-Morrison, random
+    well-conditioned matrices); a singular update is refused and leaves the record as it was."""
+    from scipy.linalg.lapack import dgetrf
+
+    from ctr_fmu._kernels.gauss_newton import apply_inverse, lu_substitute, record_update
 
     rng = np.random.default_rng(11)
     n, k = 9, 5
@@ -213,19 +281,20 @@ def test_product_form_broyden_is_the_inverse_of_the_updated_matrix():
     x = b.copy()
     lu_substitute(lu, piv, x)
     assert np.allclose(A0 @ x, b, rtol=0, atol=1e-12)
-    S, Z, work = np.zeros((k + 1, n)), np.zeros((k + 1, n)), np.empty(n)
+    S, Z = np.zeros((k + 1, n)), np.zeros((k + 1, n))
     A = A0.copy()
     for i in range(k):
         s, y = rng.normal(size=n), A @ rng.normal(size=n) + rng.normal(size=n)
-        assert push_inverse_update(lu, piv, S, Z, i, s, y, work)
+        hy = y.copy()
+        apply_inverse(lu, piv, S, Z, i, hy)
+        assert record_update(S, Z, i, s, hy)
         A = A + np.outer(y - A @ s, s) / float(s @ s)
         x = b.copy()
         apply_inverse(lu, piv, S, Z, i + 1, x)
         assert np.allclose(A @ x, b, rtol=0, atol=1e-10)
     s = rng.normal(size=n)  # y = 0: the update A + (0 - A s) s^T / |s|^2 maps s to zero
-    singular_target = np.zeros(n)
     before = S.copy(), Z.copy()
-    assert not push_inverse_update(lu, piv, S, Z, k, s, singular_target, work)
+    assert not record_update(S, Z, k, s, np.zeros(n))
     assert np.array_equal(S, before[0]) and np.array_equal(Z, before[1])
 
 

@@ -1,5 +1,5 @@
-"""The warm solves' inner loops, compiled whole: each iteration is one residual evaluation and a few
-triangular solves, with no interpreter in between (docs/benchmarks.md "Real time").
+"""The warm solves' inner loops, compiled whole: each iteration is one residual evaluation and one
+pair of triangular solves, with no interpreter in between (docs/benchmarks.md "Real time").
 
 * :func:`broyden_square`: a square system, the shape rows ``R_s(q_b, q_s) = 0`` at fixed base
   kinematics and load (seed eq. 13), or with the tip force as unknown and the summed readings as
@@ -16,14 +16,17 @@ triangular solves, with no interpreter in between (docs/benchmarks.md "Real time
 
 Both keep the Jacobian's inverse in product form on one ``getrf`` factorisation
 (:mod:`ctr_fmu._kernels.gauss_newton`) and update the explicit Jacobian as well, which the caller
-keeps for the next warm start.
+keeps for the next warm start. Each iteration applies the inverse once: what the update needs
+besides is known from the step (``H_k y`` from ``H_k`` of the new residual and of the vectors the
+step was made of), and the products the next step needs follow from the update's own rank-one
+form (:func:`~ctr_fmu._kernels.gauss_newton.push_step_update`, :func:`_push_tracking_update`).
 """
 
 import numpy as np
 
 from ._jit import njit
-from .gauss_newton import (apply_inverse, broyden_update, constrained_step, push_inverse_update, push_step_update,
-                           secant_update)
+from .gauss_newton import (apply_inverse, broyden_update, constrained_step, inverse_products, push_step_update,
+                           record_update, secant_update)
 from .residual import evaluate, evaluate_with_force_jacobian
 
 __all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_square", "track_readings"]
@@ -141,21 +144,26 @@ def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_to
     nb = nq - n
     S = np.empty((max_iter, n))
     Z = np.empty((max_iter, n))
+    X = np.empty((4, n))  # H_k [R_s, B_s]^T, kept up to date by the updates' own product form
+    G = np.empty((nb, 3))
+    r = np.empty(nb)
+    V = np.empty((3, 3))
     m = np.empty(nb)
     dq = np.empty(n)
     dF = np.empty(3)
     y = np.empty(nq)
-    work = np.empty(n)
+    w = np.empty(n)
     q_n = q.copy()
     F_n = F.copy()
     R_o = np.empty(nq)
     E = evaluate_with_force_jacobian(q, F, spatial, grav, variant_energy, ip, fp, R, frames, traj, B, ws)
+    inverse_products(lu, piv, S, Z, 0, R, B, X)
     shape = _norm(R[nb:]) / scale
     previous = np.inf  # the last force step
     for it in range(1, max_iter + 1):
         for i in range(nb):
             m[i] = weights[i] * R[i] - target[i]
-        s_max = constrained_step(A, B, R, weights, m, rcond, lu, piv, S, Z, it - 1, dq, dF)
+        s_max = constrained_step(A, B, R, weights, m, rcond, X, G, r, V, dq, dF)
         step = _norm(dF)
         if not (np.isfinite(_norm(dq)) and np.isfinite(step)):
             return STOPPED, it - 1, E
@@ -176,9 +184,37 @@ def track_readings(q, F, A, lu, piv, weights, target, rcond, scale, tol, step_to
         if not np.isfinite(_norm(R)) or (shape_n > max(shape, tol) and it > 1):
             return STOPPED, it - 1, E
         broyden_update(A, dq, dF, R_o, R, B, B, y)
-        if not push_inverse_update(lu, piv, S, Z, it - 1, dq, y[nb:], work):
+        if not _push_tracking_update(lu, piv, S, Z, it - 1, dq, dF, R, X, w):
             return STOPPED, it - 1, E
         q[nb:] = q_n[nb:]
         F[:] = F_n
         shape, E = shape_n, E_n
     return STOPPED, max_iter, E
+
+
+@njit
+def _push_tracking_update(lu, piv, S, Z, k, dq, dF, R, X, w):
+    """Broyden's good update of the shape rows after the step ``(dq, dF)`` (:func:`track_readings`),
+    recorded as update ``k``, and ``X = H_{k+1} [R_s, B_s]^T`` at the new residual ``R``, with one
+    application of ``H_k``: with ``w = H_k R_s(new)`` and ``X`` still ``H_k [R_s(old), B_s]^T``,
+    ``H_k y = w - X_0 - sum_j X_j dF_j`` (``y = R_s(new) - R_s(old) - B_s dF``, B held), and each row
+    ``x`` of X moves to ``x + z_k (s . x)`` (``H_{k+1} = (I + z_k s^T) H_k``, ``s = dq``).
+    Returns ``False`` where the update would be singular (:func:`record_update`)."""
+    n = dq.shape[0]
+    nb = R.shape[0] - n
+    for i in range(n):
+        w[i] = R[nb + i]
+    apply_inverse(lu, piv, S, Z, k, w)
+    for i in range(n):
+        X[0, i] = w[i] - X[0, i] - X[1, i] * dF[0] - X[2, i] * dF[1] - X[3, i] * dF[2]  # H_k y
+    if not record_update(S, Z, k, dq, X[0]):
+        return False
+    for i in range(n):
+        X[0, i] = w[i]
+    for j in range(4):
+        t = 0.0
+        for i in range(n):
+            t += dq[i] * X[j, i]
+        for i in range(n):
+            X[j, i] += Z[k, i] * t
+    return True
