@@ -3,6 +3,7 @@ base-load readings -> the tip force and the shape, by the method the caller name
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 
 import numpy as np
@@ -72,8 +73,9 @@ def estimate(robot: Robot, q_b, tau_b, *, method: str = "lm", frame: str = "loca
                "(a spurious local minimum, a wrong reading_std, or unmodelled loads)")
     q = np.concatenate([q_b, q_s])
     ev = fit.evaluation if fit.evaluation is not None else model.evaluate(q, F)
-    shape_norm = float(np.linalg.norm(ev.R[model.n_act:])) / robot.stiffness_scale
-    converged = bool(converged and shape_norm <= tol and np.isfinite(F).all())
+    R_s = ev.R[model.n_act:]
+    shape_norm = math.sqrt(float(R_s @ R_s)) / robot.stiffness_scale
+    converged = bool(converged and shape_norm <= tol and all(math.isfinite(f) for f in F))
     square = method == "summed" and square_summed(robot)
     shape_jac = None if A is None else (A[:-3, :-3] * robot.stiffness_scale if square else A[model.n_act:])
     eq = make_equilibrium(model, q_b, q_s, F, ev, converged, shape_norm, it, msg, shape_jac)
@@ -116,7 +118,7 @@ def warm_lm(model, q_b, q_s, F, A, tau_b, sigma, tol, max_iter, max_time) -> Fit
         if fit.converged:
             final = finish(fit)
             if final is not None:
-                return replace(final, iterations=final.iterations + spent)
+                return final if spent == 0 else replace(final, iterations=final.iterations + spent)
         else:
             spent += fit.iterations
             x, f = fit.q_s, fit.tip_force
