@@ -55,4 +55,4 @@ def test_no_kernel_without_reference_counting_calls_one_that_allocates():
                 if hasattr(callee, "targetoptions") and callee.targetoptions.get("_nrt", True) is True:
                     calls.append(f"{module.__name__}.{kernel.py_func.__name__} -> {name}")
     assert calls == []
-    assert sum(1 for _, k in _jit.kernel_dispatchers() if k.targetoptions.get("_nrt", True) is True) == 13
+    assert sum(1 for _, k in _jit.kernel_dispatchers() if k.targetoptions.get("_nrt", True) is True) == 12

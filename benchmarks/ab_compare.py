@@ -1,0 +1,136 @@
+"""A change's speed against an earlier commit, in one process (docs/benchmarks.md, session 13).
+
+    OMP_NUM_THREADS=1 python benchmarks/ab_compare.py <revision> [residual|jacobian|tracker ...] [--order 3] [--rounds 31]
+
+The package as it was at ``revision`` (``git archive``) is unpacked under another name
+(``ctr_fmu_base``) into a temporary folder (its numba cache beside its sources there) and imported
+beside the working tree's ``ctr_fmu``: its modules import each other relatively, so the two builds share no
+code. Each round times the base's work and the working tree's, one after the other (medians of
+``--calls`` calls; the tracker: one run of the benchmark trajectory's first 100 steps), so the
+machine's phase, which moves both alike, cancels in the per-round ratio; the script prints the
+median ratio ``new / base`` and its interquartile range over the rounds. Two processes on two cores
+(session 12's harness) see the two cores' phases apart; here the pair shares one.
+
+The work is that of the bench at Table I's state (:mod:`ctr_fmu.validation.realtime`: ``q_b = [40 mm,
+80 mm, 0, 0]`` under ``[0.2, 0.3, -0.2] N`` spatial, energy variant): ``residual`` is
+``_kernels.residual.evaluate``, ``jacobian`` ``_kernels.tangent.residual_jacobian`` (the kernels
+called directly), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` step. The base's kernels
+compile on the first run (one to four minutes).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+BASE_NAME = "ctr_fmu_base"
+REPO = Path(__file__).resolve().parents[1]
+
+
+def export_package(revision: str, folder: Path, name: str = BASE_NAME) -> Path:
+    """Unpack ``ctr_fmu/`` as it was at ``revision`` into ``folder/name`` (a package that imports
+    itself relatively); returns that package's folder."""
+    data = subprocess.run(["git", "-C", str(REPO), "archive", revision, "ctr_fmu"], check=True,
+                          capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(data)) as tar:
+        tar.extractall(folder, filter="data")
+    target = folder / name
+    (folder / "ctr_fmu").rename(target)
+    return target
+
+
+def _work(pkg, kind: str, order: int):
+    """A zero-argument callable doing ``kind`` with the package ``pkg`` (module docstring)."""
+    from importlib import import_module
+
+    from ctr_fmu.model.shipped import shipped_models
+    from ctr_fmu.validation.realtime import START_FORCE_N, START_Q_B, tracker_trajectory
+
+    def sub(name):
+        return import_module(f"{pkg.__name__}.{name}")
+
+    robot = pkg.load_robot(shipped_models() / "table1.toml").with_discretisation(basis_order=order)
+    model = sub("statics.solve").static_model(robot, "spatial", "energy", None)
+    q = pkg.forward(robot, START_Q_B, START_FORCE_N, frame="spatial").q
+    a = model.arrays
+    R, frames, traj, ws = (b.copy() for b in model.buffers)
+    F = START_FORCE_N.copy()
+    if kind == "residual":
+        evaluate = sub("_kernels.residual").evaluate
+        return lambda: evaluate(q, F, True, model.gravity, True, a.ip, a.fp, R, frames, traj, ws)
+    if kind == "jacobian":
+        kernel = sub("_kernels.tangent").residual_jacobian
+        jws = tuple(w.copy() for w in model._jac_ws)
+        jac = model._jac.copy()
+        return lambda: kernel(q, F, True, model.gravity, True, a.ip, a.fp, frames, traj, jac, *jws)
+    path = tracker_trajectory(robot, 100)
+    est = sub("estimation")
+
+    def track():
+        first = est.estimate(robot, path[0][0], path[0][2].tau_b, frame="spatial")
+        tracker = est.EstimatorTracker(robot, method="lm", frame="spatial", initial=first)
+        for q_b, _, eq in path[1:]:
+            tracker.step(q_b, eq.tau_b)
+    return track
+
+
+def _time(work, calls: int) -> float:
+    times = []
+    for _ in range(calls):
+        t0 = time.perf_counter()
+        work()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def compare(base, new, kind: str, order: int, rounds: int, calls: int) -> dict:
+    """Per-round medians of the base's and the new build's work, alternated; their ratio."""
+    works = _work(base, kind, order), _work(new, kind, order)
+    n = 1 if kind == "tracker" else calls
+    for w in works:
+        w()
+    t_base, t_new = [], []
+    for _ in range(rounds):
+        t_base.append(_time(works[0], n))
+        t_new.append(_time(works[1], n))
+    ratio = np.array(t_new) / np.array(t_base)
+    return {"work": kind, "base_s": float(np.median(t_base)), "new_s": float(np.median(t_new)),
+            "ratio": float(np.median(ratio)), "ratio_iqr": (float(np.percentile(ratio, 25)), float(np.percentile(ratio, 75)))}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("revision", help="the commit to compare against (any git revision)")
+    parser.add_argument("work", nargs="*", default=["residual", "jacobian", "tracker"],
+                        choices=["residual", "jacobian", "tracker"])
+    parser.add_argument("--order", type=int, default=3, help="basis order (default 3)")
+    parser.add_argument("--rounds", type=int, default=31, help="rounds (default 31)")
+    parser.add_argument("--calls", type=int, default=200, help="calls per timing of a kernel (default 200)")
+    args = parser.parse_args(argv)
+    folder = Path(tempfile.mkdtemp(prefix="ctr-fmu-ab-"))
+    export_package(args.revision, folder)
+    sys.path.insert(0, str(folder))
+    import importlib
+
+    base = importlib.import_module(BASE_NAME)
+    import ctr_fmu as new
+
+    print(f"{args.revision} (base) against the working tree, basis order {args.order}, {args.rounds} rounds")
+    for kind in args.work:
+        r = compare(base, new, kind, args.order, args.rounds, args.calls)
+        lo, hi = r["ratio_iqr"]
+        print(f"  {kind:9s} base {1e6 * r['base_s']:9.1f} us  new {1e6 * r['new_s']:9.1f} us  "
+              f"new/base {r['ratio']:.3f} (IQR {lo:.3f}-{hi:.3f})")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,41 @@
+"""benchmarks/ab_compare.py: the base revision is a package of its own, sharing no module with the
+working tree's."""
+
+import importlib
+import importlib.util
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPT = REPO / "benchmarks" / "ab_compare.py"
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("ab_compare", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.mark.skipif(subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True).returncode != 0,
+                    reason="needs the git checkout")
+def test_the_base_revision_imports_as_a_separate_package(tmp_path):
+    ab = _script()
+    folder = ab.export_package("HEAD", tmp_path)
+    assert (folder / "_kernels" / "residual.py").is_file() and not (tmp_path / "ctr_fmu").exists()
+    sys.path.insert(0, str(tmp_path))
+    try:
+        base = importlib.import_module(ab.BASE_NAME)
+        residual = importlib.import_module(ab.BASE_NAME + "._kernels.residual")
+        import ctr_fmu._kernels.residual as new_residual
+
+        assert Path(residual.__file__).resolve().is_relative_to(tmp_path.resolve())
+        assert residual is not new_residual and residual.evaluate is not new_residual.evaluate
+        assert base.forward.__module__.startswith(ab.BASE_NAME)
+    finally:
+        sys.path.remove(str(tmp_path))
+        for name in [m for m in sys.modules if m == ab.BASE_NAME or m.startswith(ab.BASE_NAME + ".")]:
+            del sys.modules[name]
