@@ -8,7 +8,7 @@ beside the working tree's ``ctr_fmu``: its modules import each other relatively,
 code. Each round times the base's work and the working tree's, one after the other (medians of
 ``--calls`` calls; the tracker: one run of the benchmark trajectory's first 100 steps), so the
 machine's phase, which moves both alike, cancels in the per-round ratio; the script prints the
-median ratio ``new / base`` and its interquartile range over the rounds. Two processes on two cores
+median ratio ``new / base`` over the rounds. Two processes on two cores
 (session 12's harness) see the two cores' phases apart; here the pair shares one.
 
 The work is that of the bench at Table I's state (:mod:`ctr_fmu.validation.realtime`: ``q_b = [40 mm,
@@ -26,10 +26,7 @@ import subprocess
 import sys
 import tarfile
 import tempfile
-import time
 from pathlib import Path
-
-import numpy as np
 
 BASE_NAME = "ctr_fmu_base"
 REPO = Path(__file__).resolve().parents[1]
@@ -82,28 +79,14 @@ def _work(pkg, kind: str, order: int):
     return track
 
 
-def _time(work, calls: int) -> float:
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        work()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
 def compare(base, new, kind: str, order: int, rounds: int, calls: int) -> dict:
-    """Per-round medians of the base's and the new build's work, alternated; their ratio."""
-    works = _work(base, kind, order), _work(new, kind, order)
-    n = 1 if kind == "tracker" else calls
-    for w in works:
-        w()
-    t_base, t_new = [], []
-    for _ in range(rounds):
-        t_base.append(_time(works[0], n))
-        t_new.append(_time(works[1], n))
-    ratio = np.array(t_new) / np.array(t_base)
-    return {"work": kind, "base_s": float(np.median(t_base)), "new_s": float(np.median(t_new)),
-            "ratio": float(np.median(ratio)), "ratio_iqr": (float(np.percentile(ratio, 25)), float(np.percentile(ratio, 75)))}
+    """The base's and the new build's work alternated (:func:`ctr_fmu.validation.bench.alternated_times`):
+    their median times and the median of the per-round ratios ``new / base``."""
+    from ctr_fmu.validation.bench import alternated_times
+
+    base_work, new_work = _work(base, kind, order), _work(new, kind, order)
+    t_new, t_base, ratio = alternated_times(new_work, base_work, 1 if kind == "tracker" else calls, rounds)
+    return {"work": kind, "base_s": t_base, "new_s": t_new, "ratio": ratio}
 
 
 def main(argv=None) -> int:
@@ -126,9 +109,7 @@ def main(argv=None) -> int:
     print(f"{args.revision} (base) against the working tree, basis order {args.order}, {args.rounds} rounds")
     for kind in args.work:
         r = compare(base, new, kind, args.order, args.rounds, args.calls)
-        lo, hi = r["ratio_iqr"]
-        print(f"  {kind:9s} base {1e6 * r['base_s']:9.1f} us  new {1e6 * r['new_s']:9.1f} us  "
-              f"new/base {r['ratio']:.3f} (IQR {lo:.3f}-{hi:.3f})")
+        print(f"  {kind:9s} base {1e6 * r['base_s']:9.1f} us  new {1e6 * r['new_s']:9.1f} us  new/base {r['ratio']:.3f}")
     return 0
 
 

@@ -25,8 +25,15 @@ form (:func:`~ctr_fmu._kernels.gauss_newton.push_step_update`, :func:`_push_trac
 import numpy as np
 
 from ._jit import njit
-from .gauss_newton import (apply_inverse, broyden_update, constrained_step, inverse_products, push_step_update,
-                           record_update, secant_update)
+from .gauss_newton import (
+    apply_inverse,
+    broyden_update,
+    constrained_step,
+    inverse_products,
+    push_step_update,
+    record_update,
+    secant_update,
+)
 from .residual import evaluate, evaluate_with_force_jacobian
 
 __all__ = ["CONVERGED", "SETTLED", "STOPPED", "broyden_square", "track_readings"]
