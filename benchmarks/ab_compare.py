@@ -14,8 +14,9 @@ median ratio ``new / base`` over the rounds. Two processes on two cores
 The work is that of the bench at Table I's state (:mod:`ctr_fmu.validation.realtime`: ``q_b = [40 mm,
 80 mm, 0, 0]`` under ``[0.2, 0.3, -0.2] N`` spatial, energy variant): ``residual`` is
 ``_kernels.residual.evaluate``, ``jacobian`` ``_kernels.tangent.residual_jacobian`` (the kernels
-called directly), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` step. The base's kernels
-compile on the first run (one to four minutes).
+called directly), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` along 100 steps of the
+trajectory (from a cold estimate at its start, made once). The base's kernels compile on the first
+run (one to four minutes).
 """
 
 from __future__ import annotations
@@ -34,13 +35,15 @@ REPO = Path(__file__).resolve().parents[1]
 
 def export_package(revision: str, folder: Path, name: str = BASE_NAME) -> Path:
     """Unpack ``ctr_fmu/`` as it was at ``revision`` into ``folder/name`` (a package that imports
-    itself relatively); returns that package's folder."""
-    data = subprocess.run(["git", "-C", str(REPO), "archive", revision, "ctr_fmu"], check=True,
+    itself relatively), with the repository's ``models/`` as its ``models`` package data, as an
+    install has them; returns that package's folder."""
+    data = subprocess.run(["git", "-C", str(REPO), "archive", revision, "ctr_fmu", "models"], check=True,
                           capture_output=True).stdout
     with tarfile.open(fileobj=io.BytesIO(data)) as tar:
         tar.extractall(folder, filter="data")
     target = folder / name
     (folder / "ctr_fmu").rename(target)
+    (folder / "models").rename(target / "models")  # the package data an install puts there
     return target
 
 
@@ -49,7 +52,7 @@ def _work(pkg, kind: str, order: int):
     from importlib import import_module
 
     from ctr_fmu.model.shipped import shipped_models
-    from ctr_fmu.validation.realtime import START_FORCE_N, START_Q_B, tracker_trajectory
+    from ctr_fmu.validation.realtime import START_FORCE_N, START_Q_B
 
     def sub(name):
         return import_module(f"{pkg.__name__}.{name}")
@@ -68,11 +71,12 @@ def _work(pkg, kind: str, order: int):
         jws = tuple(w.copy() for w in model._jac_ws)
         jac = model._jac.copy()
         return lambda: kernel(q, F, True, model.gravity, True, a.ip, a.fp, frames, traj, jac, *jws)
-    path = tracker_trajectory(robot, 100)
+    path = sub("validation.realtime").tracker_trajectory(robot, 100)  # each build's own robot and states
     est = sub("estimation")
 
+    first = est.estimate(robot, path[0][0], path[0][2].tau_b, frame="spatial")
+
     def track():
-        first = est.estimate(robot, path[0][0], path[0][2].tau_b, frame="spatial")
         tracker = est.EstimatorTracker(robot, method="lm", frame="spatial", initial=first)
         for q_b, _, eq in path[1:]:
             tracker.step(q_b, eq.tau_b)

@@ -25,7 +25,8 @@ def _script():
 def test_the_base_revision_imports_as_a_separate_package(tmp_path):
     ab = _script()
     folder = ab.export_package("HEAD", tmp_path)
-    assert (folder / "_kernels" / "residual.py").is_file() and not (tmp_path / "ctr_fmu").exists()
+    assert (folder / "_kernels" / "residual.py").is_file() and (folder / "models" / "table1.toml").is_file()
+    assert not (tmp_path / "ctr_fmu").exists()
     sys.path.insert(0, str(tmp_path))
     try:
         base = importlib.import_module(ab.BASE_NAME)
@@ -35,6 +36,8 @@ def test_the_base_revision_imports_as_a_separate_package(tmp_path):
         assert Path(residual.__file__).resolve().is_relative_to(tmp_path.resolve())
         assert residual is not new_residual and residual.evaluate is not new_residual.evaluate
         assert base.forward.__module__.startswith(ab.BASE_NAME)
+        shipped = importlib.import_module(ab.BASE_NAME + ".model.shipped")
+        assert shipped.shipped_models().resolve() == (folder / "models").resolve()
     finally:
         sys.path.remove(str(tmp_path))
         for name in [m for m in sys.modules if m == ab.BASE_NAME or m.startswith(ab.BASE_NAME + ".")]:
