@@ -4,12 +4,12 @@
 
 The package as it was at ``revision`` (``git archive``) is unpacked under another name
 (``ctr_fmu_base``) into a temporary folder (its numba cache beside its sources there) and imported
-beside the working tree's ``ctr_fmu``: its modules import each other relatively, so the two builds share no
-code. Each round times the base's work and the working tree's, one after the other (medians of
-``--calls`` calls; the tracker: one run of the benchmark trajectory's first 100 steps), so the
-machine's phase, which moves both alike, cancels in the per-round ratio; the script prints the
-median ratio ``new / base`` over the rounds. Two processes on two cores
-(session 12's harness) see the two cores' phases apart; here the pair shares one.
+beside the working tree's ``ctr_fmu``: its modules import each other relatively, so the two builds
+share no code. Each round calls the base's work and the working tree's alternately
+(:func:`ctr_fmu.validation.bench.alternated_times`, ``--calls`` pairs; the tracker: one pair of
+runs), so the machine's phase, which moves both alike, cancels in the per-round ratio; the script
+prints the median ratio ``new / base`` over the rounds. Two processes on two cores (session 12's
+harness) see the two cores' phases apart; here the pair shares one.
 
 The work is that of the bench at Table I's state (:mod:`ctr_fmu.validation.realtime`: ``q_b = [40 mm,
 80 mm, 0, 0]`` under ``[0.2, 0.3, -0.2] N`` spatial, energy variant): ``residual`` is
