@@ -1,6 +1,7 @@
 """A change's speed against an earlier commit, in one process (docs/benchmarks.md, session 13).
 
-    OMP_NUM_THREADS=1 python benchmarks/ab_compare.py <revision> [residual|jacobian|tracker ...] [--order 3] [--rounds 31]
+    OMP_NUM_THREADS=1 python benchmarks/ab_compare.py <revision> [residual|jacobian|warm_forward|tracker ...]
+        [--order 3] [--rounds 31] [--calls 200]
 
 The package as it was at ``revision`` (``git archive``) is unpacked under another name
 (``ctr_fmu_base``) into a temporary folder (its numba cache beside its sources there) and imported
@@ -14,7 +15,8 @@ harness) see the two cores' phases apart; here the pair shares one.
 The work is that of the bench at Table I's state (:mod:`ctr_fmu.validation.realtime`: ``q_b = [40 mm,
 80 mm, 0, 0]`` under ``[0.2, 0.3, -0.2] N`` spatial, energy variant): ``residual`` is
 ``_kernels.residual.evaluate``, ``jacobian`` ``_kernels.tangent.residual_jacobian`` (the kernels
-called directly), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` along 100 steps of the
+called directly), ``warm_forward`` ``forward`` after a 1 mm step of D1 from the equilibrium there
+(its Jacobian carried), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` along 100 steps of the
 trajectory (from a cold estimate at its start, made once). The base's kernels compile on the first
 run (one to four minutes).
 """
@@ -29,7 +31,10 @@ import tarfile
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 BASE_NAME = "ctr_fmu_base"
+WORK = ("residual", "jacobian", "warm_forward", "tracker")
 REPO = Path(__file__).resolve().parents[1]
 
 
@@ -66,6 +71,10 @@ def _work(pkg, kind: str, order: int):
     if kind == "residual":
         evaluate = sub("_kernels.residual").evaluate
         return lambda: evaluate(q, F, True, model.gravity, True, a.ip, a.fp, R, frames, traj, ws)
+    if kind == "warm_forward":
+        moved = START_Q_B + np.array([1e-3, 0.0, 0.0, 0.0])
+        start = pkg.forward(robot, START_Q_B, F, frame="spatial")
+        return lambda: pkg.forward(robot, moved, F, frame="spatial", guess=start)
     if kind == "jacobian":
         kernel = sub("_kernels.tangent").residual_jacobian
         jws = tuple(w.copy() for w in model._jac_ws)
@@ -96,8 +105,7 @@ def compare(base, new, kind: str, order: int, rounds: int, calls: int) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("revision", help="the commit to compare against (any git revision)")
-    parser.add_argument("work", nargs="*", default=["residual", "jacobian", "tracker"],
-                        choices=["residual", "jacobian", "tracker"])
+    parser.add_argument("work", nargs="*", default=list(WORK), choices=WORK)
     parser.add_argument("--order", type=int, default=3, help="basis order (default 3)")
     parser.add_argument("--rounds", type=int, default=31, help="rounds (default 31)")
     parser.add_argument("--calls", type=int, default=200, help="calls per timing of a kernel (default 200)")
