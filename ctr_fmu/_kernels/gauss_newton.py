@@ -89,27 +89,22 @@ def push_step_update(lu, piv, S, Z, k, s, f_new, step):
     ``H_k y`` and then the step would take two (Kelley 1995, §7.3): with
     ``w = H_k f_new``, ``H_k y = w + s`` (``y = f_new - f``), so
 
-        z_k = -w / (s.s + s.w),        H_{k+1} f_new = w + z_k (s.w) = w (s.s) / (s.s + s.w).
+        z_k = (s - H_k y) / (s . H_k y) = -w / (s.s + s.w),        H_{k+1} f_new = w + z_k (s.w).
 
     Returns ``False``, recording nothing, where the updated matrix would be singular to working
-    precision (``s^T H_k y`` vanishes); ``step`` is then scratch."""
+    precision (:func:`record_update`); ``step`` is then scratch."""
     n = s.shape[0]
     for p in range(n):
         step[p] = f_new[p]
     apply_inverse(lu, piv, S, Z, k, step)  # w
-    ss, sw, hh = 0.0, 0.0, 0.0
+    sw = 0.0
     for p in range(n):
-        ss += s[p] * s[p]
         sw += s[p] * step[p]
-        hh += (step[p] + s[p]) * (step[p] + s[p])
-    den = ss + sw
-    if not abs(den) > 1e-13 * np.sqrt(ss * hh):
+        step[p] += s[p]  # H_k y
+    if not record_update(S, Z, k, s, step):
         return False
-    c = -ss / den
     for p in range(n):
-        S[k, p] = s[p]
-        Z[k, p] = -step[p] / den
-        step[p] *= c
+        step[p] = -(step[p] - s[p] + Z[k, p] * sw)
     return True
 
 
