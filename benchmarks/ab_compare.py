@@ -31,8 +31,6 @@ import tarfile
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 BASE_NAME = "ctr_fmu_base"
 WORK = ("residual", "jacobian", "warm_forward", "tracker")
 REPO = Path(__file__).resolve().parents[1]
@@ -57,14 +55,15 @@ def _work(pkg, kind: str, order: int):
     from importlib import import_module
 
     from ctr_fmu.model.shipped import shipped_models
-    from ctr_fmu.validation.realtime import START_FORCE_N, START_Q_B
+    from ctr_fmu.validation.realtime import D1_STEP, START_FORCE_N, START_Q_B
 
     def sub(name):
         return import_module(f"{pkg.__name__}.{name}")
 
     robot = pkg.load_robot(shipped_models() / "table1.toml").with_discretisation(basis_order=order)
     model = sub("statics.solve").static_model(robot, "spatial", "energy", None)
-    q = pkg.forward(robot, START_Q_B, START_FORCE_N, frame="spatial").q
+    start = pkg.forward(robot, START_Q_B, START_FORCE_N, frame="spatial")
+    q = start.q
     a = model.arrays
     R, frames, traj, ws = (b.copy() for b in model.buffers)
     F = START_FORCE_N.copy()
@@ -72,8 +71,7 @@ def _work(pkg, kind: str, order: int):
         evaluate = sub("_kernels.residual").evaluate
         return lambda: evaluate(q, F, True, model.gravity, True, a.ip, a.fp, R, frames, traj, ws)
     if kind == "warm_forward":
-        moved = START_Q_B + np.array([1e-3, 0.0, 0.0, 0.0])
-        start = pkg.forward(robot, START_Q_B, F, frame="spatial")
+        moved = START_Q_B + D1_STEP
         return lambda: pkg.forward(robot, moved, F, frame="spatial", guess=start)
     if kind == "jacobian":
         kernel = sub("_kernels.tangent").residual_jacobian

@@ -72,7 +72,7 @@ from .layout import (
     vector_padded,
 )
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
-from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_values
+from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
 
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
@@ -461,8 +461,8 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
     block_basis(ip, fp, block, Xa, wa[0], wa[1], wa[2], wa[3])
     block_basis(ip, fp, block, Xb, wb[0], wb[1], wb[2], wb[3])
     for a in range(3):  # xi''(X) at both Gauss points
-        dda[a] = mode_values(q, ip, block, a, m, wa)[2]
-        ddb[a] = mode_values(q, ip, block, a, m, wb)[2]
+        dda[a] = mode_value(q, ip, block, a, m, wa[2])
+        ddb[a] = mode_value(q, ip, block, a, m, wb[2])
     for j in range(n):
         ca[j] = point_rate(fp, s, fa, p, j)
         cb[j] = point_rate(fp, s, fb, p, j)

@@ -147,12 +147,10 @@ def make_equilibrium(model: StaticModel, q_b, q_s, force, ev, converged, norm, i
     n = model.robot.n_tubes
     tau_b = R[:2 * n].copy()
     tau_b[:n] *= -1.0
-    full = load_factor == 1.0  # copies without products at full load: this runs in every warm step
     return Equilibrium(
         robot=model.robot, q_b=np.array(q_b, dtype=float), q_s=np.array(q_s, dtype=float),
-        tip_force=np.array(force, dtype=float) if full else load_factor * np.array(force, dtype=float),
-        frame=model.frame, variant=model.variant,
-        gravity=model.gravity.copy() if full else load_factor * model.gravity, tau_b=tau_b,
+        tip_force=load_factor * np.array(force, dtype=float), frame=model.frame, variant=model.variant,
+        gravity=load_factor * model.gravity, tau_b=tau_b,
         tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
         converged=bool(converged and np.isfinite(R).all()), residual_norm=float(norm),
         iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian,
