@@ -32,6 +32,7 @@ from .layout import (
     IP_OFF,
     IP_SB0,
     IP_SBB,
+    M_MAX,
     MAX_TUBES,
     length_rate,
     point_rate,
@@ -41,50 +42,68 @@ from .layout import (
 )
 from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value, mode_values
 
-NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * 9  # >= N + (N + 2) m_max + N - 1: a section's local columns
-# the rows of the flat gradient scratch ``g``, one per differentiated quantity of a Gauss point
-# (offsets into g, NL_ELASTIC apart): the strains (K) and their X-derivatives (D), the backbone's
-# moments (MX..MZ) and the weighted sums of its rows (M0..M2), the energy density and its
-# X-derivative (E, DE), an inner tube's angle, strains and moments (TH, T1, T2, R1, R2, NX..NZ), the
-# weighted axial moment, coupling and sliding terms (WN, TQ, SL), and the D columns' rates: 1/2
-# dh/dD (DW), dX/dD of the backbone's and of the tube's material point (RB, RT)
-N_GRAD = 28
-(GK0, GK1, GK2, GD0, GD1, GD2, GMX, GMY, GMZ, GE, GDE, GM0, GM1, GM2, GTH, GT1, GT2, GR1, GR2, GNX, GNY, GNZ,
- GWN, GTQ, GSL, GDW, GRB, GRT) = [NL_ELASTIC * k for k in range(N_GRAD)]
+NL_ELASTIC = 2 * MAX_TUBES + (MAX_TUBES + 2) * M_MAX  # >= N + (N + 2) m_max + N - 1: a section's local columns
+# the rows of the flat scratch ``g``, NL_ELASTIC apart: the D columns' rates (1/2 dh/dD, and dX/dD of
+# the backbone's and of the current inner tube's material point), the gradients of the backbone's
+# summed moments times w (M0..M2: not on the backbone's blocks), of the energy density (E, all
+# tubes) and of w times its X-derivative (DB: the backbone's, DT: the inner tube's), those of an
+# inner tube's w sl and w tq (SL, TQ) and the D part of that of its w nx (NX)
+N_ROWS = 12
+GDW, GRB, GRT, GM0, GM1, GM2, GE, GDB, GDT, GSL, GTQ, GNX = [NL_ELASTIC * k for k in range(N_ROWS)]
+# then the section's Gauss sums of basis products (m_max x m_max each): val (x) val of the backbone,
+# and per inner tube tv (x) val and tv (x) tv (the terms of dK whose coefficient is constant in a section)
+MM = M_MAX * M_MAX
+GMASS = N_ROWS * NL_ELASTIC
+G_SIZE = GMASS + MM * (2 * MAX_TUBES - 1)
 
 
 @njit(inline="always")
-def _strain_gradient(g, row, loc, m, vec, d, rate, n):
-    """The gradient of a strain ``vec . q_b[mode]`` at a moving material point
-    (``g[rate + j] = dX/dD_j``) on the local columns, in the row of ``g`` at ``row``: ``vec`` at
-    ``loc``, ``d dX/dD_j`` on the D columns (``d = vec' . q_b[mode]``, the strain's X-derivative);
-    the row's other columns are left as they are (zero: set once per section or tube)."""
-    for i in range(m):
-        g[row + loc + i] = vec[i]
+def _zero(g, o, nl):
+    for j in range(nl):
+        g[o + j] = 0.0
+
+
+@njit(inline="always")
+def _add_gradient(g, o, n, m, width, lt, la, exterior, val, der, tv, td, ta, cb, ct, cw, k0, k1, k2, d0, d1, d2,
+                  t1, t2, th):
+    """Add to the row of ``g`` at ``o`` the gradient, on a section's local columns, of a quantity
+    whose partial derivatives are ``k0..k2`` (backbone strains), ``d0..d2`` (their X-derivatives),
+    ``t1``, ``t2``, ``th`` (an inner tube's strain, its X-derivative, its angle: the block at ``lt``,
+    the angle base's column ``la``): each primary's gradient is its basis row on its block (``val``,
+    ``der``; ``tv``, ``td``, ``ta``) and its D-rate, all collected by the caller in ``cb dX_b/dD +
+    ct dX_t/dD + cw 1/2 dh/dD`` (module docstring)."""
     for j in range(n):
-        g[row + j] = d * g[rate + j]
-
-
-@njit(inline="always")
-def _local_rows(dKl, r0, m, vec, dvec, sv, g, gs, nl, rate):
-    """Derivative of ``K[r0 + i] += sv vec_i(X)``: ``dKl[r0 + i] += vec_i gs + sv vec_i' dX/dD``
-    (``gs``, ``rate``: rows of ``g``; the rate is zero beyond the D columns)."""
-    for i in range(m):
-        r = r0 + i
-        v = vec[i]
-        e = sv * dvec[i]
-        for j in range(nl):
-            dKl[r, j] += v * g[gs + j] + e * g[rate + j]
+        g[o + j] += cb * g[GRB + j] + ct * g[GRT + j] + cw * g[GDW + j]
+    if width >= 1:
+        for i in range(m):
+            g[o + n + i] += k0 * val[i] + d0 * der[i]
+    if width == 3:
+        for i in range(m):
+            g[o + n + m + i] += k1 * val[i] + d1 * der[i]
+            g[o + n + 2 * m + i] += k2 * val[i] + d2 * der[i]
+    if lt >= 0:
+        if exterior:
+            for i in range(m):
+                g[o + lt + i] += t1 * tv[i] + t2 * td[i] + th * ta[i]
+            g[o + la] += th
+        else:
+            for i in range(m):
+                g[o + lt + i] += t1 * tv[i] + t2 * td[i]
 
 
 @njit
 def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq):
     """dK/dq of section s's terms of :func:`~ctr_fmu._kernels.elastic._section` (module docstring).
 
-    The gradients of a Gauss point's quantities are rows of the flat scratch ``g`` at offsets fixed
-    when the kernel is compiled (:data:`GK0` ...), so that LLVM can tell that a loop's rows do not
-    overlap and run it as a vector loop without run-time checks; the sliding term's row is added to
-    the D rows of ``dKl`` in a loop of its own (docs/benchmarks.md, session 12)."""
+    At a Gauss point every term of K is a function of a few primaries: the backbone's strains, their
+    X-derivatives and its material abscissa, and per inner tube its strain (and X-derivative), its
+    angle and abscissa; each term's gradient is the sum of its partial derivatives (written out
+    below, in the rotated-precurvature form ``p = R_x(theta) k_t^o``) times the primaries' sparse
+    gradients (:func:`_add_gradient`), and the rows of K are updated by the outer products of the
+    basis with these gradients. The outer products whose coefficient is constant in the section
+    (the stiffnesses times w: the backbone's blocks with themselves, an inner tube's torsion block
+    with itself and with the backbone's torsion) are the section's Gauss sums of basis products
+    times that coefficient, added once at the end."""
     n = ip[IP_NT]
     nq = q.shape[0]
     bt = ip[IP_SBB + s]
@@ -97,29 +116,34 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
     nbc = width * m + (nb - 1) * m  # the section's block columns
     nr = n + nbc  # local rows: D, blocks
     nl = nr + (nb - 1 if exterior else 0)  # local columns: and the angle bases
+    lt0 = n + width * m  # the first inner tube's block
     ob = ip[IP_OFF + bb]
     xa, xb = section_span(q, ip, fp, s)
     h = (xb - xa) / N
     w = 0.5 * h
     GJb = tube_constant(fp, bt, FP_GJ)
     EIb = tube_constant(fp, bt, FP_EI)
+    GJs = GJb  # the section's summed stiffnesses: dM_a/dk_a
+    EIs = EIb
+    for t in range(bt + 1, n):
+        GJs += tube_constant(fp, t, FP_GJ)
+        EIs += tube_constant(fp, t, FP_EI)
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
     p = s - n
     for r in range(nr):
         for j in range(nl):
             dKl[r, j] = 0.0
+    for j in range((2 * nb - 1) * MM):
+        g[GMASS + j] = 0.0
     for t in range(bt + 1, n):
         stq[t] = 0.0
         for j in range(nl):
             gstq[t, j] = 0.0
         th0[t] = angle_gradient(q, ip, fp, ip[IP_EXA + p * MAX_TUBES + t], dA[t], work2) if exterior else 0.0
-    need_d = variant_energy or nb > 1
-    for r in (GK0, GK1, GK2, GD0, GD1, GD2, GDW, GRB, GRT):  # the backbone's strains: zero outside their block and D
-        for j in range(nl):
-            g[r + j] = 0.0
     for j in range(n):
         g[GDW + j] = 0.5 * length_rate(fp, s, j) / N  # 1/2 dh/dD_j
+        g[GRT + j] = 0.0
     for k in range(N):
         for c in GAUSS:
             f = (k + c) / N
@@ -128,25 +152,14 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
+            _add_products(g, GMASS, m, val, val)
             k0, d0, e0 = mode_values(q, ip, bb, 0, m, work)  # strain, X-derivative, second
-            _strain_gradient(g, GK0, n, m, val, d0, GRB, n)
-            k1 = 0.0
-            k2 = 0.0
-            d1 = 0.0
-            d2 = 0.0
-            e1 = 0.0
-            e2 = 0.0
+            k1 = k2 = d1 = d2 = e1 = e2 = 0.0
             if width == 3:
                 k1, d1, e1 = mode_values(q, ip, bb, 1, m, work)
                 k2, d2, e2 = mode_values(q, ip, bb, 2, m, work)
-                _strain_gradient(g, GK1, n + m, m, val, d1, GRB, n)
-                _strain_gradient(g, GK2, n + 2 * m, m, val, d2, GRB, n)
-            if need_d:  # the strains' X-derivatives: for the sliding terms and the grid terms
-                _strain_gradient(g, GD0, n, m, der, e0, GRB, n)
-                if width == 3:
-                    _strain_gradient(g, GD1, n + m, m, der, e1, GRB, n)
-                    _strain_gradient(g, GD2, n + 2 * m, m, der, e2, GRB, n)
-            # the backbone
+            # the backbone: m = C (k - k^o), M_a = m_a + sum_t (R_x(theta_t) m_t)_a; the rows of w M_a
+            # off the backbone's blocks (on them: w C_a val, in the Gauss sums)
             ky0, kz0, dky0, dkz0, ddky0, ddkz0 = precurvature_derivatives(ip, fp, bt, Xb)
             mx = GJb * k0
             my = EIb * (k1 - ky0)
@@ -154,129 +167,176 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             M0 = mx
             M1 = my
             M2 = mz
-            for j in range(nl):  # the moments' gradients, and those of w M_a (the backbone's rows)
-                gmx = GJb * g[GK0 + j]
-                gmy = EIb * (g[GK1 + j] - dky0 * g[GRB + j])
-                gmz = EIb * (g[GK2 + j] - dkz0 * g[GRB + j])
-                g[GMX + j] = gmx
-                g[GMY + j] = gmy
-                g[GMZ + j] = gmz
-                dj = g[GDW + j]
-                g[GM0 + j] = w * gmx + mx * dj
-                g[GM1 + j] = w * gmy + my * dj
-                g[GM2 + j] = w * gmz + mz * dj
-            if variant_energy:
-                e = 0.5 * (k0 * mx + (k1 - ky0) * my + (k2 - kz0) * mz)
-                de = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
-                c0 = my * dky0 + mz * dkz0
-                c1 = my * ddky0 + mz * ddkz0
-                for j in range(nl):
-                    g[GE + j] = mx * g[GK0 + j] + my * g[GK1 + j] + mz * g[GK2 + j] - c0 * g[GRB + j]
-                    g[GDE + j] = (g[GMX + j] * d0 + mx * g[GD0 + j] + g[GMY + j] * (d1 - dky0) + my * g[GD1 + j]
-                                  + g[GMZ + j] * (d2 - dkz0) + mz * g[GD2 + j] - c1 * g[GRB + j])
-                _grid_tangent(dKl, n, nl, g, GRB, w, e, de)
-            # the inner tubes
+            for j in range(n):
+                g[GM0 + j] = w * GJs * d0 * g[GRB + j]
+            if width == 3:
+                for j in range(n):
+                    g[GM1 + j] = w * (EIs * d1 - EIb * dky0) * g[GRB + j]
+                    g[GM2 + j] = w * (EIs * d2 - EIb * dkz0) * g[GRB + j]
+                for j in range(lt0, nl):
+                    g[GM1 + j] = 0.0
+                    g[GM2 + j] = 0.0
+            de_b = 0.0
+            if variant_energy:  # e = 1/2 (k - k^o) . m and w de/dX along the backbone's material point
+                de_b = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
+                ee = GJb * d0 * d0 + EIb * ((d1 - dky0) ** 2 + (d2 - dkz0) ** 2) + mx * e0 + my * (e1 - ddky0) \
+                    + mz * (e2 - ddkz0)
+                _zero(g, GE, nl)
+                _add_gradient(g, GE, n, m, width, -1, 0, exterior, val, der, tv, td, ta, de_b, 0.0, 0.0,
+                              mx, my, mz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                _zero(g, GDB, nl)
+                _add_gradient(g, GDB, n, m, width, -1, 0, exterior, val, der, tv, td, ta, w * ee, 0.0, de_b,
+                              w * GJb * d0, w * EIb * (d1 - dky0), w * EIb * (d2 - dkz0), w * mx, w * my, w * mz,
+                              0.0, 0.0, 0.0)
+            # the inner tubes: u = k_b - p (p = R_x(theta) k^o_t, its X-rate q, second rate sq),
+            # m_t in the backbone's axes (nx, by, bz) = (GJ (k0 + t1), EI u1, EI u2)
             for t in range(bt + 1, n):
                 blk = bb + t - bt
-                lt = n + width * m + (t - bt - 1) * m
+                lt = lt0 + (t - bt - 1) * m
+                la = nr + t - bt - 1
                 for j in range(n):
                     g[GRT + j] = point_rate(fp, s, f, t, j)  # dX_t/dD_j
                 Xt = x + q[t]
                 block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
-                for j in range(nl):  # the tube's strains, zero outside its block and the D columns
-                    g[GT1 + j] = 0.0
-                    g[GT2 + j] = 0.0
-                    g[GTH + j] = 0.0
+                gm = GMASS + (2 * (t - bt) - 1) * MM
+                _add_products(g, gm, m, tv, val)
+                _add_products(g, gm + MM, m, tv, tv)
                 t1, dt1, ddt1 = mode_values(q, ip, blk, 0, m, work2)
-                _strain_gradient(g, GT1, lt, m, tv, dt1, GRT, n)
-                t2 = 0.0
-                if variant_energy:
-                    t2 = dt1
-                    _strain_gradient(g, GT2, lt, m, td, ddt1, GRT, n)
                 ct = 1.0
                 st = 0.0
-                if exterior:  # the angle: the antiderivative's value, its X-derivative the strain t1
+                tt = 0.0  # theta' = t1 outside the guide
+                if exterior:
                     theta = th0[t] + mode_value(q, ip, blk, 0, m, ta)
-                    _strain_gradient(g, GTH, lt, m, ta, t1, GRT, n)
-                    g[GTH + nr + t - bt - 1] = 1.0
                     ct = np.cos(theta)
                     st = np.sin(theta)
-                r1 = ct * k1 + st * k2
-                r2 = -st * k1 + ct * k2
+                    tt = t1
                 ay0, az0, day0, daz0, dday0, ddaz0 = precurvature_derivatives(ip, fp, t, Xt)
                 GJ = tube_constant(fp, t, FP_GJ)
                 EI = tube_constant(fp, t, FP_EI)
-                nx = GJ * (k0 + t1)
-                ny = EI * (r1 - ay0)
-                nz = EI * (r2 - az0)
-                by = ct * ny - st * nz
-                bz = st * ny + ct * nz
-                for j in range(nl):
-                    gth = g[GTH + j]
-                    gr1 = ct * g[GK1 + j] + st * g[GK2 + j] + r2 * gth
-                    gr2 = -st * g[GK1 + j] + ct * g[GK2 + j] - r1 * gth
-                    g[GR1 + j] = gr1
-                    g[GR2 + j] = gr2
-                    g[GNX + j] = GJ * (g[GK0 + j] + g[GT1 + j])
-                    g[GNY + j] = EI * (gr1 - day0 * g[GRT + j])
-                    g[GNZ + j] = EI * (gr2 - daz0 * g[GRT + j])
-                # the backbone's rows take w R_x(theta) m_t, the sliding K[bt] += w sl, K[t] -= w sl,
-                # the coupling stq += w tq and the tube's own rows K[ot + i] += w (tq ta_i + nx tv_i)
+                p1 = ct * ay0 - st * az0
+                p2 = st * ay0 + ct * az0
+                q1 = ct * day0 - st * daz0
+                q2 = st * day0 + ct * daz0
+                u0 = k0 + t1
+                u1 = k1 - p1
+                u2 = k2 - p2
+                nx = GJ * u0
+                by = EI * u1
+                bz = EI * u2
                 M0 += nx
                 M1 += by
                 M2 += bz
+                wG = w * GJ
+                wE = w * EI
+                # the summed moments' rows: the tube's D rates (its torsion block: in the Gauss sums)
+                # and, for the bending moments, its angle
+                for j in range(n):
+                    g[GM0 + j] += wG * dt1 * g[GRT + j]
+                if width == 3:
+                    _add_gradient(g, GM1, n, m, 0, lt, la, exterior, val, der, tv, td, ta, 0.0,
+                                  wE * (p2 * tt - q1), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, wE * p2)
+                    _add_gradient(g, GM2, n, m, 0, lt, la, exterior, val, der, tv, td, ta, 0.0,
+                                  -wE * (p1 * tt + q2), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -wE * p1)
+                # sliding along the backbone: K[bt] += w sl, K[t] -= w sl
                 sl = nx * d0 + by * d1 + bz * d2
-                tq = ny * r2 - nz * r1
-                stq[t] += w * tq
-                for j in range(nl):  # the gradients of w sl, w tq, w nx
-                    gnx = g[GNX + j]
-                    gny = g[GNY + j]
-                    gnz = g[GNZ + j]
-                    gth = g[GTH + j]
-                    gy = ct * gny - st * gnz - bz * gth
-                    gz = st * gny + ct * gnz + by * gth
-                    dj = g[GDW + j]
-                    g[GM0 + j] += w * gnx + nx * dj
-                    g[GM1 + j] += w * gy + by * dj
-                    g[GM2 + j] += w * gz + bz * dj
-                    g[GSL + j] = (w * (gnx * d0 + nx * g[GD0 + j] + gy * d1 + by * g[GD1 + j] + gz * d2
-                                       + bz * g[GD2 + j]) + sl * dj)
-                    g[GTQ + j] = w * (gny * r2 + ny * g[GR2 + j] - gnz * r1 - nz * g[GR1 + j]) + tq * dj
-                    g[GWN + j] = w * gnx + nx * dj
-                for j in range(nl):  # rows known only at run time, apart
+                c_th = EI * (p2 * d1 - p1 * d2)
+                c_xt = -EI * (q1 * d1 + q2 * d2)
+                _zero(g, GSL, nl)
+                _add_gradient(g, GSL, n, m, width, lt, la, exterior, val, der, tv, td, ta,
+                              w * (GJ * d0 * d0 + EI * (d1 * d1 + d2 * d2) + nx * e0 + by * e1 + bz * e2),
+                              w * (GJ * d0 * dt1 + c_th * tt + c_xt), sl, wG * d0, wE * d1, wE * d2,
+                              w * nx, w * by, w * bz, wG * d0, 0.0, w * c_th)
+                for j in range(nl):
                     gsl = g[GSL + j]
                     dKl[bt, j] += gsl
                     dKl[t, j] -= gsl
-                    gstq[t, j] += g[GTQ + j]
+                # the tube's own rows K[lt + i] += w (tq ta_i + nx tv_i) and the coupling stq += w tq:
+                # w nx's gradient is wG on the backbone's and the tube's torsion blocks (in the Gauss
+                # sums) and its D rates
+                for j in range(n):
+                    g[GNX + j] = wG * (d0 * g[GRB + j] + dt1 * g[GRT + j]) + nx * g[GDW + j]
+                tq = 0.0  # d e_t / d theta_t: zero in the guide
+                if exterior:
+                    tq = EI * (k1 * p2 - k2 * p1)
+                    c_th = EI * (k1 * p1 + k2 * p2)
+                    c_xt = EI * (k1 * q2 - k2 * q1)
+                    stq[t] += w * tq
+                    _zero(g, GTQ, nl)
+                    _add_gradient(g, GTQ, n, m, width, lt, la, exterior, val, der, tv, td, ta,
+                                  wE * (p2 * d1 - p1 * d2), w * (c_th * t1 + c_xt), tq, 0.0, wE * p2, -wE * p1,
+                                  0.0, 0.0, 0.0, 0.0, 0.0, w * c_th)
+                    for j in range(nl):
+                        gstq[t, j] += g[GTQ + j]
+                    for i in range(m):
+                        a_i = ta[i]
+                        for j in range(nl):
+                            dKl[lt + i, j] += a_i * g[GTQ + j]
                 for i in range(m):
-                    r = lt + i
-                    a_i = ta[i]
                     v_i = tv[i]
                     ev = w * (tq * tv[i] + nx * td[i])
-                    for j in range(nl):
-                        dKl[r, j] += a_i * g[GTQ + j] + v_i * g[GWN + j] + ev * g[GRT + j]
-                if variant_energy:
-                    et = 0.5 * ((k0 + t1) * nx + (r1 - ay0) * ny + (r2 - az0) * nz)
-                    s1 = ct * d1 + st * d2 + t1 * r2
-                    s2 = -st * d1 + ct * d2 - t1 * r1
-                    de = nx * (d0 + t2) + ny * (s1 - day0) + nz * (s2 - daz0)
-                    u1 = -st * d1 + ct * d2
-                    u2 = ct * d1 + st * d2
-                    c0 = ny * day0 + nz * daz0
-                    for j in range(nl):
-                        gth = g[GTH + j]
-                        gt1 = g[GT1 + j]
+                    for j in range(n):
+                        dKl[lt + i, j] += v_i * g[GNX + j] + ev * g[GRT + j]
+                if variant_energy:  # e_t = 1/2 (GJ u0^2 + EI |u|^2) and w de_t/dX along the tube
+                    c_th = EI * (u1 * p2 - u2 * p1) if exterior else 0.0
+                    _add_gradient(g, GE, n, m, width, lt, la, exterior, val, der, tv, td, ta,
+                                  nx * d0 + by * d1 + bz * d2, nx * dt1 + c_th * tt - EI * (u1 * q1 + u2 * q2), 0.0,
+                                  nx, by, bz, 0.0, 0.0, 0.0, nx, 0.0, c_th)
+                    s1q = ct * dday0 - st * ddaz0
+                    s2q = st * dday0 + ct * ddaz0
+                    v0 = d0 + dt1
+                    v1 = d1 - q1 + tt * p2
+                    v2 = d2 - q2 - tt * p1
+                    det = GJ * u0 * v0 + EI * (u1 * v1 + u2 * v2)
+                    c_k0 = GJ * v0
+                    c_k1 = EI * v1
+                    c_k2 = EI * v2
+                    c_t1 = c_k0 + c_th
+                    c_th = EI * (p2 * v1 + u1 * (q2 + t1 * p1) - p1 * v2 + u2 * (t1 * p2 - q1)) if exterior else 0.0
+                    c_xt = EI * (-q1 * v1 + u1 * (tt * q2 - s1q) - q2 * v2 - u2 * (s2q + tt * q1))
+                    _zero(g, GDT, nl)
+                    _add_gradient(g, GDT, n, m, width, lt, la, exterior, val, der, tv, td, ta,
+                                  w * (c_k0 * d0 + c_k1 * d1 + c_k2 * d2 + nx * e0 + by * e1 + bz * e2),
+                                  w * (c_t1 * dt1 + nx * ddt1 + c_th * tt + c_xt), det,
+                                  w * c_k0, w * c_k1, w * c_k2, w * nx, w * by, w * bz, w * c_t1, w * nx, w * c_th)
+                    for j in range(n):
                         rt = g[GRT + j]
-                        gs1 = ct * g[GD1 + j] + st * g[GD2 + j] + u1 * gth + r2 * gt1 + t1 * g[GR2 + j] - dday0 * rt
-                        gs2 = -st * g[GD1 + j] + ct * g[GD2 + j] - u2 * gth - r1 * gt1 - t1 * g[GR1 + j] - ddaz0 * rt
-                        g[GE + j] = nx * (g[GK0 + j] + gt1) + ny * g[GR1 + j] + nz * g[GR2 + j] - c0 * rt
-                        g[GDE + j] = (g[GNX + j] * (d0 + t2) + nx * (g[GD0 + j] + g[GT2 + j]) + g[GNY + j] * (s1 - day0)
-                                      + ny * gs1 + g[GNZ + j] * (s2 - daz0) + nz * gs2)
-                    _grid_tangent(dKl, n, nl, g, GRT, w, et, de)
-            _local_rows(dKl, n, m, val, der, w * M0, g, GM0, nl, GRB)
+                        for i in range(nl):
+                            dKl[j, i] += rt * g[GDT + i]
+            # the backbone's rows K[ob + a m + i] += w M_a val_i: on the D columns, and for the bending
+            # moments on the inner tubes' blocks and angles
+            for j in range(n):
+                g[GM0 + j] += M0 * g[GDW + j]
+            _backbone_rows(dKl, n, n, m, val, der, w * M0, g, GM0, nl, nl)
             if width == 3:
-                _local_rows(dKl, n + m, m, val, der, w * M1, g, GM1, nl, GRB)
-                _local_rows(dKl, n + 2 * m, m, val, der, w * M2, g, GM2, nl, GRB)
+                for j in range(n):
+                    g[GM1 + j] += M1 * g[GDW + j]
+                    g[GM2 + j] += M2 * g[GDW + j]
+                _backbone_rows(dKl, n + m, n, m, val, der, w * M1, g, GM1, lt0, nl)
+                _backbone_rows(dKl, n + 2 * m, n, m, val, der, w * M2, g, GM2, lt0, nl)
+            if variant_energy:  # K[D_j] += 1/2 dh/dD_j e + w de/dX dX_b/dD_j
+                for j in range(n):
+                    dw = g[GDW + j]
+                    rb = g[GRB + j]
+                    for i in range(nl):
+                        dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
+    # the Gauss sums: w C_a (val (x) val) on the backbone's blocks, wG (tv (x) val) between an inner
+    # tube's torsion block and the backbone's, wG (tv (x) tv) on the tube's
+    for a in range(width):
+        ca = w * (GJs if a == 0 else EIs)
+        r0 = n + a * m
+        for i in range(m):
+            for j in range(m):
+                dKl[r0 + i, r0 + j] += ca * g[GMASS + i * M_MAX + j]
+    for t in range(bt + 1, n):
+        wG = w * tube_constant(fp, t, FP_GJ)
+        lt = lt0 + (t - bt - 1) * m
+        gm = GMASS + (2 * (t - bt) - 1) * MM
+        for i in range(m):
+            for j in range(m):
+                c = wG * g[gm + i * M_MAX + j]
+                dKl[lt + i, n + j] += c
+                dKl[n + j, lt + i] += c
+                dKl[lt + i, lt + j] += wG * g[gm + MM + i * M_MAX + j]
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
         gr = r if r < n else ob + r - n
@@ -302,16 +362,27 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
 
 
 @njit(inline="always")
-def _grid_tangent(dKl, n, nl, g, rate, w, e, de):
-    """Derivative of the energy variant's ``K[D_j] += dw_j e + w de dX/dD_j`` (``dw_j = 1/2 dh/dD_j``
-    in the row GDW of ``g``, ``dX/dD_j`` in the row ``rate``, the gradients of e and de in GE and GDE)."""
-    for j in range(n):
-        a = g[GDW + j]
-        b = g[rate + j]
-        for i in range(nl):
-            dKl[j, i] += a * g[GE + i] + b * w * g[GDE + i]
-        for i in range(n):
-            dKl[j, i] += b * de * g[GDW + i]
+def _backbone_rows(dKl, r0, n, m, vec, dvec, sv, g, gs, c0, nl):
+    """Derivative of ``K[r0 + i] += sv vec_i(X_b)`` off the Gauss sums: ``dKl[r0 + i] += vec_i d(sv) +
+    sv vec_i' dX_b/dD`` on the D columns and on the columns ``c0 .. nl - 1`` (``d(sv)`` the row of ``g``
+    at ``gs``)."""
+    for i in range(m):
+        r = r0 + i
+        v = vec[i]
+        e = sv * dvec[i]
+        for j in range(n):
+            dKl[r, j] += v * g[gs + j] + e * g[GRB + j]
+        for j in range(c0, nl):
+            dKl[r, j] += v * g[gs + j]
+
+
+@njit(inline="always")
+def _add_products(g, o, m, a, b):
+    """``S += a (x) b`` for the m x m block of ``g`` at ``o`` (rows M_MAX apart)."""
+    for i in range(m):
+        ai = a[i]
+        for j in range(m):
+            g[o + i * M_MAX + j] += ai * b[j]
 
 
 @njit

@@ -32,7 +32,6 @@ length of the section's tubes), consistent with the discrete elastic energy.
 
 import numpy as np
 
-from ..model.robot import MAX_BASIS_ORDER
 from ._jit import njit
 from .layout import (
     FP_MU,
@@ -43,6 +42,7 @@ from .layout import (
     IP_NT,
     IP_OFF,
     IP_SB0,
+    M_MAX,
     length_rate,
     point_rate,
     section_span,
@@ -55,7 +55,7 @@ SQRT3 = np.sqrt(3.0)
 
 # per-step record of the forward sweep
 TR_XA, TR_XB, TR_DXA, TR_DXB, TR_OM, TR_R, TR_P, TR_VA = 0, 6, 12, 15, 18, 24, 33, 36
-TR_MMAX = MAX_BASIS_ORDER + 1  # functions per mode of the highest basis order
+TR_MMAX = M_MAX  # functions per mode of the highest basis order
 
 
 def trajectory_width(mmax: int = TR_MMAX) -> int:

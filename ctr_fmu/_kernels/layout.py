@@ -31,6 +31,7 @@ from ._jit import njit
 from .bases import basis_id
 
 MAX_SECTIONS = 2 * MAX_TUBES
+M_MAX = MAX_BASIS_ORDER + 1  # basis functions per mode, at most
 MAX_BLOCKS = MAX_TUBES * (MAX_TUBES + 1)  # N (N + 1) blocks: N (N + 1) / 2 in the guide and as many outside
 MAX_ANGLES = 1 + MAX_TUBES * (MAX_TUBES - 1) // 2 + MAX_TUBES - 1  # orifice roll, A_{p,t}, interfaces
 

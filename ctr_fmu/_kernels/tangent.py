@@ -40,7 +40,7 @@ round-off. The angles' second derivatives come from the angle table
 import numpy as np
 
 from ._jit import njit
-from .elastic_tangent import N_GRAD, NL_ELASTIC, elastic_jacobian
+from .elastic_tangent import G_SIZE, NL_ELASTIC, elastic_jacobian
 from .kinematics import (
     TR_DXA,
     TR_DXB,
@@ -91,7 +91,7 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
     """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
     n_steps = n_frames - n_tubes
     return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
-            np.zeros(N_GRAD * NL_ELASTIC), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
+            np.zeros(G_SIZE), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
             np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
             np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
             np.zeros(4 * 6 * NL_PAD), np.zeros((6, 6 + NL_PAD)))
