@@ -396,3 +396,57 @@ def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, g, dKl, gst
     dK[:, :] = 0.0
     for s in range(2 * ip[IP_NT]):
         _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq)
+
+
+@njit
+def add_grid_stiffness(q, ip, fp, scale, out, row, off, work, work2):
+    """``out[row + r - off, c - off] += scale * L[r, c]`` for ``r, c >= off`` (the shape coordinates of
+    a robot whose first is ``off``), with L the part of dK/dq whose
+    coefficients are constant in a section (:func:`_section_tangent`): ``w C_a sum (val (x) val)`` on
+    each backbone block and, per inner tube, ``w GJ_t sum (tv (x) val)`` between its torsion block and
+    the backbone's and ``w GJ_t sum (tv (x) tv)`` on its own, summed over the Gauss points of the
+    grid at ``q``'s insertions. L depends on the insertions D alone (the grid, docs/model.md §5.2);
+    it is most of the change of the shape Jacobian when D moves, which is what a warm start from
+    another D adds to the Jacobian it carries (docs/model.md §6.7, ``StaticModel.moved_grid_jacobian``).
+    ``work``/``work2``: (4, m_max) scratch."""
+    n = ip[IP_NT]
+    val, der, der2, anti = work[0], work[1], work[2], work[3]
+    tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
+    for s in range(2 * n):
+        bt = ip[IP_SBB + s]
+        bb = ip[IP_SB0 + s]
+        width = ip[IP_BW + bb]
+        N = ip[IP_N + s]
+        m = ip[IP_M + s]
+        ob = ip[IP_OFF + bb]
+        xa, xb = section_span(q, ip, fp, s)
+        h = (xb - xa) / N
+        w = scale * 0.5 * h
+        GJs = tube_constant(fp, bt, FP_GJ)
+        EIs = tube_constant(fp, bt, FP_EI)
+        for t in range(bt + 1, n):
+            GJs += tube_constant(fp, t, FP_GJ)
+            EIs += tube_constant(fp, t, FP_EI)
+        for k in range(N):
+            for c in GAUSS:
+                x = xa + (k + c) * h
+                block_basis(ip, fp, bb, x + q[bt], val, der, der2, anti)
+                for a in range(width):
+                    ca = w * (GJs if a == 0 else EIs)
+                    c0 = ob + a * m - off
+                    for i in range(m):
+                        vi = ca * val[i]
+                        for j in range(m):
+                            out[row + c0 + i, c0 + j] += vi * val[j]
+                for t in range(bt + 1, n):
+                    blk = bb + t - bt
+                    ot = ip[IP_OFF + blk] - off
+                    block_basis(ip, fp, blk, x + q[t], tv, td, td2, ta)
+                    wG = w * tube_constant(fp, t, FP_GJ)
+                    for i in range(m):
+                        vi = wG * tv[i]
+                        for j in range(m):
+                            cij = vi * val[j]
+                            out[row + ot + i, ob - off + j] += cij
+                            out[row + ob - off + j, ot + i] += cij
+                            out[row + ot + i, ot + j] += vi * tv[j]

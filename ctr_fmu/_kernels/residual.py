@@ -27,6 +27,7 @@ from ..model.conventions import check_frame, check_variant
 from ..model.robot import Robot
 from ._jit import njit
 from .elastic import elastic_force
+from .elastic_tangent import add_grid_stiffness
 from .kinematics import forward_kinematics, generalised_force, tip_jacobian, trajectory_width
 from .layout import IP_NT, WORK_WIDTH, ModelArrays, model_arrays
 from .tangent import jacobian_workspace, residual_jacobian
@@ -218,6 +219,24 @@ class StaticModel:
         jacobian_columns(q, load_scale * force, self.spatial, load_scale * self.gravity, self.variant_energy,
                          a.ip, a.fp, cols, jac, self._frames.shape[0], residual_workspace(self.nq, np.complex128))
         return jac
+
+    def moved_grid_jacobian(self, jacobian: np.ndarray, q_b_from: np.ndarray, q_b_to: np.ndarray, row: int = 0,
+                            scale: float = 1.0) -> np.ndarray:
+        """A Jacobian taken at the base ``q_b_from`` carried to ``q_b_to``: its block ``dR_s/dq_s`` (the
+        rows from ``row`` on, the first columns; times ``scale``) plus the change of the part of
+        dK/dq that depends on the insertions alone (the stiffness sums of
+        :func:`~ctr_fmu._kernels.elastic_tangent.add_grid_stiffness`), most of what a move of the grid
+        changes in it. A new array; the same one where the insertions are equal. For the start of a
+        warm solve, whose iterations correct the rest (docs/model.md §6.7)."""
+        n = self.arrays.n_tubes
+        if np.array_equal(q_b_from[:n], q_b_to[:n]):
+            return jacobian
+        a = self.arrays
+        out = np.array(jacobian, dtype=float, order="C")
+        work = self._jac_ws[4]
+        add_grid_stiffness(q_b_to, a.ip, a.fp, scale, out, row, self.n_act, work[0], work[1])
+        add_grid_stiffness(q_b_from, a.ip, a.fp, -scale, out, row, self.n_act, work[0], work[1])
+        return out
 
     def force_jacobian(self, evaluation: Evaluation) -> np.ndarray:
         """``dR/dF`` (nq x 3) at an evaluation: ``-J_tip[3:]^T`` (local) or ``-J_tip[3:]^T R^T`` (spatial)."""

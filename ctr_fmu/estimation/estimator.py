@@ -153,4 +153,7 @@ def initial_state(robot, q_b, guess, model, method):
     square = method == "summed" and square_summed(robot)
     if A is not None and A.shape != ((n + 3, n + 3) if square else (model.nq, n)):
         A = None
+    if A is not None:  # its grid moved to q_b's insertions: the shape rows of dR/dq_s, or the scaled square system's
+        A = model.moved_grid_jacobian(A, eq.q_b, q_b, 0 if square else model.n_act,
+                                      1.0 / robot.stiffness_scale if square else 1.0)
     return eq.q_s.copy(), np.array(F, dtype=float), A

@@ -122,6 +122,8 @@ def forward(robot: Robot, q_b, tip_force, *, frame: str = "local", variant: str 
     x0, B = _guess_vector(robot, guess, n)
     result = None
     if x0 is not None:
+        if B is not None:  # the guess's Jacobian, with its grid moved to q_b's insertions
+            B = model.moved_grid_jacobian(B, guess.q_b, q_b)
         result = attempt(1.0, x0, B)
     if result is not None and result.converged:
         return equilibrium_from(model, q_b, force, result, total["it"])

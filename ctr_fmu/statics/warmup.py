@@ -19,6 +19,7 @@ from scipy.linalg.lapack import dgetrf
 
 from .._kernels._jit import JIT
 from .._kernels.bases import evaluate as evaluate_basis
+from .._kernels.elastic_tangent import add_grid_stiffness
 from .._kernels.kinematics import tip_jacobian
 from .._kernels.residual import StaticModel, evaluate, evaluate_with_force_jacobian
 from .._kernels.tangent import residual_jacobian
@@ -34,8 +35,8 @@ _state = {"done": False}
 def cache_is_warm() -> bool:
     """``True`` if numba's on-disk cache holds the entry kernels for the current sources (loading
     them takes about a second); ``False`` if they would be compiled."""
-    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, broyden_square,
-                   track_readings):
+    for kernel in (evaluate, evaluate_with_force_jacobian, tip_jacobian, residual_jacobian, add_grid_stiffness,
+                   broyden_square, track_readings):
         if kernel.signatures:
             continue
         try:
@@ -74,6 +75,7 @@ def _exercise() -> None:
     # the warm loops (statics.solve, estimation.lm), with the argument types of their callers
     a, (R, frames, traj, ws) = model.arrays, model.buffers
     A_s = np.array(A[4:], order="C")
+    model.moved_grid_jacobian(A_s, q[:4], q[:4] + np.array([1e-3, 0.0, 0.0, 0.0]))
     lu, piv, _ = dgetrf(A_s)
     broyden_square(q.copy(), force.copy(), np.zeros((0, 4)), np.zeros(0), 1.0, True, model.gravity, True, a.ip, a.fp, R,
                    frames, traj, ws, A_s, lu, piv, 1.0, 1e-10, 2)
