@@ -22,14 +22,6 @@ analytic Jacobian's and of the residual's time (docs/benchmarks.md, session 11).
 allocates says so, ``@njit(allocates=True)``; numba refuses to compile an allocation in the others.
 None of the others may call one that allocates: once that one is compiled, numba accepts the call,
 and the array it returns is never freed (tests/test_kernel_compilation.py holds both).
-
-The kernels are compiled with floating-point contraction (numba's ``fastmath={"contract"}``) and
-no other fast-math flag: ``a * b + c`` may become one fused multiply-add (one rounding instead of
-two) on a CPU that has it, and nothing else changes. There is no reassociation (a sum keeps its
-order, and the residual and the Jacobian stay reproducible on a machine) and no assumption of
-finite values (every ``isfinite`` test keeps its meaning). The analytic Jacobian took 0.91 and the
-residual 0.94 of their times without it (docs/benchmarks.md, session 14); the full set of value-safe
-flags (reassociation, no signed zeros, reciprocals) made the Jacobian slower.
 """
 
 import hashlib
