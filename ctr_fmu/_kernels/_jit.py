@@ -79,7 +79,7 @@ else:
     REFCOUNT_OPTION = hasattr(numba.core.cpu.CPUTargetOptions, "_nrt")  # private; without it all kernels count
 
     def njit(fn=None, allocates=False, **kw):
-        opts = dict(cache=True, nogil=True, fastmath={"contract"})
+        opts = dict(cache=True, nogil=True)
         if not allocates and REFCOUNT_OPTION:
             opts["_nrt"] = False
         opts.update(kw)
