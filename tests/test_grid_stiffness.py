@@ -11,7 +11,7 @@ from test_ntube_gvs import random_q as random_ntube_q
 from test_ntube_gvs import random_robot as random_ntube_robot
 
 import ctr_fmu
-from ctr_fmu._kernels.elastic_tangent import add_grid_stiffness
+from ctr_fmu._kernels.elastic_tangent import G_SIZE, add_grid_stiffness
 from ctr_fmu._kernels.layout import M_MAX
 from ctr_fmu._kernels.residual import StaticModel
 from ctr_fmu.validation.realtime import START_FORCE_N, START_Q_B
@@ -26,8 +26,8 @@ def grid_stiffness(model, q_b):
     """The sums L at ``q_b``'s grid, on the shape block."""
     n = model.nq - model.n_act
     out = np.zeros((n, n))
-    add_grid_stiffness(np.asarray(q_b, dtype=float), model.arrays.ip, model.arrays.fp, 1.0, out, 0, model.n_act,
-                       np.zeros((4, M_MAX)), np.zeros((4, M_MAX)))
+    add_grid_stiffness(np.asarray(q_b, dtype=float), np.zeros(0), model.arrays.ip, model.arrays.fp, 1.0, out, 0,
+                       model.n_act, np.zeros((4, M_MAX)), np.zeros((4, M_MAX)), np.zeros(G_SIZE))
     return out
 
 

@@ -399,54 +399,80 @@ def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, g, dKl, gst
 
 
 @njit
-def add_grid_stiffness(q, ip, fp, scale, out, row, off, work, work2):
-    """``out[row + r - off, c - off] += scale * L[r, c]`` for ``r, c >= off`` (the shape coordinates of
-    a robot whose first is ``off``), with L the part of dK/dq whose
-    coefficients are constant in a section (:func:`_section_tangent`): ``w C_a sum (val (x) val)`` on
-    each backbone block and, per inner tube, ``w GJ_t sum (tv (x) val)`` between its torsion block and
-    the backbone's and ``w GJ_t sum (tv (x) tv)`` on its own, summed over the Gauss points of the
-    grid at ``q``'s insertions. L depends on the insertions D alone (the grid, docs/model.md §5.2);
-    it is most of the change of the shape Jacobian when D moves, which is what a warm start from
-    another D adds to the Jacobian it carries (docs/model.md §6.7, ``StaticModel.moved_grid_jacobian``).
-    ``work``/``work2``: (4, m_max) scratch."""
+def add_grid_stiffness(q_to, q_from, ip, fp, scale, out, row, off, work, work2, g):
+    """``out[row + r - off, c - off] += scale * (L(q_to) - L(q_from))[r, c]`` for ``r, c >= off`` (the
+    shape coordinates of a robot whose first is ``off``; ``L(q_to)`` alone where ``q_from`` is empty),
+    with L the part of dK/dq whose coefficients are constant in a section (:func:`_section_tangent`):
+    ``C_a sum_k w_k val (x) val`` on each backbone block and, per inner tube, ``GJ_t sum_k w_k tv (x)
+    val`` between its torsion block and the backbone's and ``GJ_t sum_k w_k tv (x) tv`` on its own,
+    over the Gauss points of the grid at the insertions of ``q_to`` (or ``q_from``: only their first N
+    entries are read). L depends on the insertions D alone (the grid, docs/model.md §5.2), and most
+    of the change of the shape Jacobian when D moves is its change, which a warm start from other
+    insertions adds to the Jacobian it carries (docs/model.md §6.7,
+    ``StaticModel.moved_grid_jacobian``). A section whose grid did not move is skipped.
+    ``work``/``work2``: (4, m_max) scratch; ``g``: a flat scratch of :data:`G_SIZE`."""
     n = ip[IP_NT]
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
+    both = q_from.shape[0] > 0
     for s in range(2 * n):
         bt = ip[IP_SBB + s]
         bb = ip[IP_SB0 + s]
         width = ip[IP_BW + bb]
         N = ip[IP_N + s]
         m = ip[IP_M + s]
-        ob = ip[IP_OFF + bb]
-        xa, xb = section_span(q, ip, fp, s)
-        h = (xb - xa) / N
-        w = scale * 0.5 * h
+        nb = n - bt
+        xa, xb = section_span(q_to, ip, fp, s)
+        if both:
+            ya, yb = section_span(q_from, ip, fp, s)
+            moved = ya != xa or yb != xb
+            for t in range(bt, n):
+                moved = moved or q_from[t] != q_to[t]
+            if not moved:
+                continue
+        for j in range((2 * nb - 1) * MM):
+            g[GMASS + j] = 0.0
+        for side in range(2 if both else 1):
+            q = q_to if side == 0 else q_from
+            if side == 1:
+                xa, xb = ya, yb
+            h = (xb - xa) / N
+            w = 0.5 * h if side == 0 else -0.5 * h
+            for k in range(N):
+                for c in GAUSS:
+                    x = xa + (k + c) * h
+                    block_basis(ip, fp, bb, x + q[bt], val, der, der2, anti)
+                    for i in range(m):
+                        wv = w * val[i]
+                        for j in range(m):
+                            g[GMASS + i * M_MAX + j] += wv * val[j]
+                    for t in range(bt + 1, n):
+                        block_basis(ip, fp, bb + t - bt, x + q[t], tv, td, td2, ta)
+                        gm = GMASS + (2 * (t - bt) - 1) * MM
+                        for i in range(m):
+                            wv = w * tv[i]
+                            for j in range(m):
+                                g[gm + i * M_MAX + j] += wv * val[j]
+                                g[gm + MM + i * M_MAX + j] += wv * tv[j]
+        ob = ip[IP_OFF + bb] - off
         GJs = tube_constant(fp, bt, FP_GJ)
         EIs = tube_constant(fp, bt, FP_EI)
         for t in range(bt + 1, n):
             GJs += tube_constant(fp, t, FP_GJ)
             EIs += tube_constant(fp, t, FP_EI)
-        for k in range(N):
-            for c in GAUSS:
-                x = xa + (k + c) * h
-                block_basis(ip, fp, bb, x + q[bt], val, der, der2, anti)
-                for a in range(width):
-                    ca = w * (GJs if a == 0 else EIs)
-                    c0 = ob + a * m - off
-                    for i in range(m):
-                        vi = ca * val[i]
-                        for j in range(m):
-                            out[row + c0 + i, c0 + j] += vi * val[j]
-                for t in range(bt + 1, n):
-                    blk = bb + t - bt
-                    ot = ip[IP_OFF + blk] - off
-                    block_basis(ip, fp, blk, x + q[t], tv, td, td2, ta)
-                    wG = w * tube_constant(fp, t, FP_GJ)
-                    for i in range(m):
-                        vi = wG * tv[i]
-                        for j in range(m):
-                            cij = vi * val[j]
-                            out[row + ot + i, ob - off + j] += cij
-                            out[row + ob - off + j, ot + i] += cij
-                            out[row + ot + i, ot + j] += vi * tv[j]
+        for a in range(width):
+            ca = scale * (GJs if a == 0 else EIs)
+            c0 = ob + a * m
+            for i in range(m):
+                for j in range(m):
+                    out[row + c0 + i, c0 + j] += ca * g[GMASS + i * M_MAX + j]
+        for t in range(bt + 1, n):
+            ot = ip[IP_OFF + bb + t - bt] - off
+            gm = GMASS + (2 * (t - bt) - 1) * MM
+            cg = scale * tube_constant(fp, t, FP_GJ)
+            for i in range(m):
+                for j in range(m):
+                    v = cg * g[gm + i * M_MAX + j]
+                    out[row + ot + i, ob + j] += v
+                    out[row + ob + j, ot + i] += v
+                    out[row + ot + i, ot + j] += cg * g[gm + MM + i * M_MAX + j]

@@ -229,13 +229,12 @@ class StaticModel:
         changes in it. A new array; the same one where the insertions are equal. For the start of a
         warm solve, whose iterations correct the rest (docs/model.md §6.7)."""
         n = self.arrays.n_tubes
-        if np.array_equal(q_b_from[:n], q_b_to[:n]):
+        if q_b_from[:n].tolist() == q_b_to[:n].tolist():
             return jacobian
         a = self.arrays
         out = np.array(jacobian, dtype=float, order="C")
-        work = self._jac_ws[4]
-        add_grid_stiffness(q_b_to, a.ip, a.fp, scale, out, row, self.n_act, work[0], work[1])
-        add_grid_stiffness(q_b_from, a.ip, a.fp, -scale, out, row, self.n_act, work[0], work[1])
+        ws = self._jac_ws
+        add_grid_stiffness(q_b_to, q_b_from, a.ip, a.fp, scale, out, row, self.n_act, ws[4][0], ws[4][1], ws[3])
         return out
 
     def force_jacobian(self, evaluation: Evaluation) -> np.ndarray:
