@@ -4,6 +4,7 @@ Newton solve of the shape rows at fixed base kinematics (seed eq. 13, docs/model
 
 from __future__ import annotations
 
+import math
 import time
 from functools import lru_cache
 
@@ -116,7 +117,8 @@ def broyden_kernel(model: StaticModel, q, F, jacobian, P, t, row_scale, gravity,
                                                   max_iter - total)
         total += it
         if status == CONVERGED:
-            ev = Evaluation(R.copy(), float(energy), frames[-1].copy(), None, frames.copy())  # at (q, F): the last evaluated
+            fr = frames.copy()
+            ev = Evaluation(R.copy(), float(energy), fr[-1], None, fr)  # at (q, F): the last evaluated
             return newton.NewtonResult(None, None, A, True, float(norm), total, exact, "converged", ev), ev
         if refresh is None or exact or total >= max_iter:
             return newton.NewtonResult(None, None, A, False, float(norm), total, exact,
@@ -147,11 +149,12 @@ def make_equilibrium(model: StaticModel, q_b, q_s, force, ev, converged, norm, i
     n = model.robot.n_tubes
     tau_b = R[:2 * n].copy()
     tau_b[:n] *= -1.0
+    full = load_factor == 1.0
     return Equilibrium(
         robot=model.robot, q_b=np.array(q_b, dtype=float), q_s=np.array(q_s, dtype=float),
-        tip_force=load_factor * np.array(force, dtype=float), frame=model.frame, variant=model.variant,
-        gravity=load_factor * model.gravity, tau_b=tau_b,
-        tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
-        converged=bool(converged and np.isfinite(R).all()), residual_norm=float(norm),
+        tip_force=np.array(force, dtype=float) if full else load_factor * np.asarray(force, dtype=float),
+        frame=model.frame, variant=model.variant, gravity=model.gravity.copy() if full else load_factor * model.gravity,
+        tau_b=tau_b, tip_position=g[:3, 3].copy(), tip_rotation=g[:3, :3].copy(), energy=ev.energy,
+        converged=bool(converged) and math.isfinite(float(R @ R)), residual_norm=float(norm),
         iterations=int(iterations), message=message, frames=ev.frames, shape_jacobian=shape_jacobian,
         load_factor=float(load_factor))
