@@ -1,21 +1,30 @@
 """Exact Jacobian ``dK/dq`` of the generalised elastic force of :mod:`ctr_fmu._kernels.elastic`.
 
 Forward-mode differentiation written out by hand, section by section over the section table
-(docs/ntubes.md §5.5): every quantity of a Gauss point of :func:`~ctr_fmu._kernels.elastic._section`
-carries its gradient over the section's **local columns**, the N insertions D, the section's own
-blocks (contiguous in q) and, outside the guide, one column per inner tube t for the coefficient
-of the dense row ``dA_t/dq`` (every exterior strain depends on the other coordinates only through
-the angle base ``A_t``). Each update ``K[r] += s phi(X)`` of the elastic force becomes
+(docs/ntubes.md §5.5). A gradient is a row over the section's **local columns**: the N insertions
+D, the section's own blocks (contiguous in q) and, outside the guide, one column per inner tube t
+for the coefficient of the dense row ``dA_t/dq`` (every exterior strain depends on the other
+coordinates only through the angle base ``A_t``). Each update ``K[r] += s phi(X)`` of the elastic
+force becomes
 
     dK[r, :] += phi(X) ds/dq + s phi'(X) dX/dq,
 
 where the Gauss abscissa ``X`` of each tube moves with D (the grid of its section is stretched by
-the insertions, docs/model.md §5.2). Strains ``xi = phi(X) . q_b`` have gradient ``phi(X)`` on the
-block's columns plus ``(phi'(X) . q_b) dX/dD`` on the D columns; the energy variant's grid terms
+the insertions, docs/model.md §5.2). Every ``s`` of a Gauss point is a function of a few
+**primaries**: the backbone's strains ``k_a`` and their X-derivatives ``d_a``, and per inner tube
+its strain ``t1`` (and X-derivative), its angle theta and the abscissae. A strain
+``xi = phi(X) . q_b`` has the gradient ``phi(X)`` on its block's columns plus
+``(phi'(X) . q_b) dX/dD`` on the D columns, the angle ``anti(X) . q_t`` plus its base ``A_t``, so
+``ds/dq`` is the sum of the partial derivatives of ``s`` (written out in :func:`_section_tangent`,
+with the inner tube's precurvature rotated into the backbone's axes, ``p = R_x(theta) k_t^o``)
+times these sparse rows (:func:`_add_gradient`). The energy variant's grid terms
 ``1/2 [dh/dq e + h de/dX dX/dq]`` are differentiated the same way, which needs the second
 derivatives of the strains and of the precurvature in X. The torsional coupling
 ``K += (sum w tq) dA_t/dq`` adds ``dA_t (x) d(sum w tq) + (sum w tq) d^2 A_t/dq^2``, the Hessian of
-the angle (:func:`~ctr_fmu._kernels.strain.angle_hessian`).
+the angle (:func:`~ctr_fmu._kernels.strain.angle_hessian`). The products whose coefficient is a
+stiffness times the section's constant weight w are summed over the Gauss points as basis products
+and placed once per section; they are also the part of dK that depends on D alone
+(:func:`add_grid_stiffness`, docs/model.md §6.7).
 """
 
 import numpy as np
