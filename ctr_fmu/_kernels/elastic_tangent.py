@@ -132,11 +132,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
     w = 0.5 * h
     GJb = tube_constant(fp, bt, FP_GJ)
     EIb = tube_constant(fp, bt, FP_EI)
-    GJs = GJb  # the section's summed stiffnesses: dM_a/dk_a
-    EIs = EIb
-    for t in range(bt + 1, n):
-        GJs += tube_constant(fp, t, FP_GJ)
-        EIs += tube_constant(fp, t, FP_EI)
+    GJs, EIs = _summed_stiffnesses(fp, bt, n)  # dM_a/dk_a
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     tv, td, td2, ta = work2[0], work2[1], work2[2], work2[3]
     p = s - n
@@ -161,7 +157,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             x = xa + (k + c) * h
             Xb = x + q[bt]
             block_basis(ip, fp, bb, Xb, val, der, der2, anti)
-            _add_products(g, GMASS, m, val, val)
+            _add_products(g, GMASS, m, 1.0, val, val)
             k0, d0, e0 = mode_values(q, ip, bb, 0, m, work)  # strain, X-derivative, second
             k1 = k2 = d1 = d2 = e1 = e2 = 0.0
             if width == 3:
@@ -207,9 +203,9 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     g[GRT + j] = point_rate(fp, s, f, t, j)  # dX_t/dD_j
                 Xt = x + q[t]
                 block_basis(ip, fp, blk, Xt, tv, td, td2, ta)
-                gm = GMASS + (2 * (t - bt) - 1) * MM
-                _add_products(g, gm, m, tv, val)
-                _add_products(g, gm + MM, m, tv, tv)
+                gm = _tube_sums(bt, t)
+                _add_products(g, gm, m, 1.0, tv, val)
+                _add_products(g, gm + MM, m, 1.0, tv, tv)
                 t1, dt1, ddt1 = mode_values(q, ip, blk, 0, m, work2)
                 ct = 1.0
                 st = 0.0
@@ -299,7 +295,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     c_k0 = GJ * v0
                     c_k1 = EI * v1
                     c_k2 = EI * v2
-                    c_t1 = c_k0 + c_th
+                    c_t1 = c_k0 + c_th  # dv/dt1 . u is e_t's theta partial again: theta' = t1
                     c_th = EI * (p2 * v1 + u1 * (q2 + t1 * p1) - p1 * v2 + u2 * (t1 * p2 - q1)) if exterior else 0.0
                     c_xt = EI * (-q1 * v1 + u1 * (tt * q2 - s1q) - q2 * v2 - u2 * (s2q + tt * q1))
                     _zero(g, GDT, nl)
@@ -328,24 +324,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     rb = g[GRB + j]
                     for i in range(nl):
                         dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
-    # the Gauss sums: w C_a (val (x) val) on the backbone's blocks, wG (tv (x) val) between an inner
-    # tube's torsion block and the backbone's, wG (tv (x) tv) on the tube's
-    for a in range(width):
-        ca = w * (GJs if a == 0 else EIs)
-        r0 = n + a * m
-        for i in range(m):
-            for j in range(m):
-                dKl[r0 + i, r0 + j] += ca * g[GMASS + i * M_MAX + j]
-    for t in range(bt + 1, n):
-        wG = w * tube_constant(fp, t, FP_GJ)
-        lt = lt0 + (t - bt - 1) * m
-        gm = GMASS + (2 * (t - bt) - 1) * MM
-        for i in range(m):
-            for j in range(m):
-                c = wG * g[gm + i * M_MAX + j]
-                dKl[lt + i, n + j] += c
-                dKl[n + j, lt + i] += c
-                dKl[lt + i, lt + j] += wG * g[gm + MM + i * M_MAX + j]
+    _place_gauss_sums(dKl, n, n, m, width, fp, bt, n, w, g)  # times w, constant in the section
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
         gr = r if r < n else ob + r - n
@@ -386,12 +365,54 @@ def _backbone_rows(dKl, r0, n, m, vec, dvec, sv, g, gs, c0, nl):
 
 
 @njit(inline="always")
-def _add_products(g, o, m, a, b):
-    """``S += a (x) b`` for the m x m block of ``g`` at ``o`` (rows M_MAX apart)."""
+def _summed_stiffnesses(fp, bt, n):
+    """``(GJ, EI)`` summed over the tubes ``bt .. n - 1`` of a section (backbone bt)."""
+    GJs = tube_constant(fp, bt, FP_GJ)
+    EIs = tube_constant(fp, bt, FP_EI)
+    for t in range(bt + 1, n):
+        GJs += tube_constant(fp, t, FP_GJ)
+        EIs += tube_constant(fp, t, FP_EI)
+    return GJs, EIs
+
+
+@njit(inline="always")
+def _tube_sums(bt, t):
+    """Offset in ``g`` of inner tube t's two Gauss sums (``tv (x) val``, then ``tv (x) tv``)."""
+    return GMASS + (2 * (t - bt) - 1) * MM
+
+
+@njit(inline="always")
+def _add_products(g, o, m, w, a, b):
+    """``S += w a (x) b`` for the m x m block of ``g`` at ``o`` (rows M_MAX apart)."""
     for i in range(m):
-        ai = a[i]
+        ai = w * a[i]
         for j in range(m):
             g[o + i * M_MAX + j] += ai * b[j]
+
+
+@njit(inline="always")
+def _place_gauss_sums(out, r0, c0, m, width, fp, bt, n, scale, g):
+    """Add a section's Gauss sums (in ``g`` from :data:`GMASS`) times ``scale`` and the stiffnesses
+    to ``out``, whose backbone block a starts at row ``r0 + a m`` and column ``c0 + a m`` and whose
+    inner tubes' blocks follow: ``C_a S`` on the backbone's blocks (``C_0`` the summed GJ, ``C_1 =
+    C_2`` the summed EI), ``GJ_t (tv (x) val)`` between tube t's torsion block and the backbone's, both
+    ways, and ``GJ_t (tv (x) tv)`` on tube t's."""
+    GJs, EIs = _summed_stiffnesses(fp, bt, n)
+    for a in range(width):
+        ca = scale * (GJs if a == 0 else EIs)
+        for i in range(m):
+            for j in range(m):
+                out[r0 + a * m + i, c0 + a * m + j] += ca * g[GMASS + i * M_MAX + j]
+    for t in range(bt + 1, n):
+        lt = (width + t - bt - 1) * m
+        gm = _tube_sums(bt, t)
+        cg = scale * tube_constant(fp, t, FP_GJ)
+        for i in range(m):
+            for j in range(m):
+                v = cg * g[gm + i * M_MAX + j]
+                out[r0 + lt + i, c0 + j] += v
+                out[r0 + j, c0 + lt + i] += v
+                out[r0 + lt + i, c0 + lt + j] += cg * g[gm + MM + i * M_MAX + j]
 
 
 @njit
@@ -451,37 +472,11 @@ def add_grid_stiffness(q_to, q_from, ip, fp, scale, out, row, off, work, work2, 
                 for c in GAUSS:
                     x = xa + (k + c) * h
                     block_basis(ip, fp, bb, x + q[bt], val, der, der2, anti)
-                    for i in range(m):
-                        wv = w * val[i]
-                        for j in range(m):
-                            g[GMASS + i * M_MAX + j] += wv * val[j]
+                    _add_products(g, GMASS, m, w, val, val)
                     for t in range(bt + 1, n):
                         block_basis(ip, fp, bb + t - bt, x + q[t], tv, td, td2, ta)
-                        gm = GMASS + (2 * (t - bt) - 1) * MM
-                        for i in range(m):
-                            wv = w * tv[i]
-                            for j in range(m):
-                                g[gm + i * M_MAX + j] += wv * val[j]
-                                g[gm + MM + i * M_MAX + j] += wv * tv[j]
-        ob = ip[IP_OFF + bb] - off
-        GJs = tube_constant(fp, bt, FP_GJ)
-        EIs = tube_constant(fp, bt, FP_EI)
-        for t in range(bt + 1, n):
-            GJs += tube_constant(fp, t, FP_GJ)
-            EIs += tube_constant(fp, t, FP_EI)
-        for a in range(width):
-            ca = scale * (GJs if a == 0 else EIs)
-            c0 = ob + a * m
-            for i in range(m):
-                for j in range(m):
-                    out[row + c0 + i, c0 + j] += ca * g[GMASS + i * M_MAX + j]
-        for t in range(bt + 1, n):
-            ot = ip[IP_OFF + bb + t - bt] - off
-            gm = GMASS + (2 * (t - bt) - 1) * MM
-            cg = scale * tube_constant(fp, t, FP_GJ)
-            for i in range(m):
-                for j in range(m):
-                    v = cg * g[gm + i * M_MAX + j]
-                    out[row + ot + i, ob + j] += v
-                    out[row + ob + j, ot + i] += v
-                    out[row + ot + i, ot + j] += cg * g[gm + MM + i * M_MAX + j]
+                        gm = _tube_sums(bt, t)
+                        _add_products(g, gm, m, w, tv, val)
+                        _add_products(g, gm + MM, m, w, tv, tv)
+        ob = ip[IP_OFF + bb] - off  # the section's blocks are contiguous in q: its inner tubes' follow
+        _place_gauss_sums(out, row + ob, ob, m, width, fp, bt, n, scale, g)
