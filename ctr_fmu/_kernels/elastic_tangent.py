@@ -73,6 +73,23 @@ def _zero(g, o, nl):
 
 
 @njit(inline="always")
+def _add_rates(g, o, n, cb, ct, cw):
+    """The D part of :func:`_add_gradient`: ``g[o + j] += cb dX_b/dD_j + ct dX_t/dD_j + cw 1/2 dh/dD_j``."""
+    for j in range(n):
+        g[o + j] += cb * g[GRB + j] + ct * g[GRT + j] + cw * g[GDW + j]
+
+
+@njit(inline="always")
+def _add_d_gradient(g, o, n, la, exterior, cb, ct, cw, th):
+    """The part of :func:`_add_gradient` that reaches the D columns of dK: the D rates and, outside
+    the guide, the angle base's column ``la`` (``dA_t`` has D entries); for the rows of the
+    insertions in the energy variant (:func:`elastic_jacobian`)."""
+    _add_rates(g, o, n, cb, ct, cw)
+    if exterior:
+        g[o + la] += th
+
+
+@njit(inline="always")
 def _add_gradient(g, o, n, m, width, lt, la, exterior, val, der, tv, td, ta, cb, ct, cw, k0, k1, k2, d0, d1, d2,
                   t1, t2, th):
     """Add to the row of ``g`` at ``o`` the gradient, on a section's local columns, of a quantity
@@ -81,8 +98,7 @@ def _add_gradient(g, o, n, m, width, lt, la, exterior, val, der, tv, td, ta, cb,
     the angle base's column ``la``): each primary's gradient is its basis row on its block (``val``,
     ``der``; ``tv``, ``td``, ``ta``) and its D-rate, all collected by the caller in ``cb dX_b/dD +
     ct dX_t/dD + cw 1/2 dh/dD`` (module docstring)."""
-    for j in range(n):
-        g[o + j] += cb * g[GRB + j] + ct * g[GRT + j] + cw * g[GDW + j]
+    _add_rates(g, o, n, cb, ct, cw)
     if width >= 1:
         for i in range(m):
             g[o + n + i] += k0 * val[i] + d0 * der[i]
@@ -126,6 +142,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
     nr = n + nbc  # local rows: D, blocks
     nl = nr + (nb - 1 if exterior else 0)  # local columns: and the angle bases
     lt0 = n + width * m  # the first inner tube's block
+    nd = nr if variant_energy else n  # the D rows skip the block columns nd..nr-1 (elastic_jacobian)
     ob = ip[IP_OFF + bb]
     xa, xb = section_span(q, ip, fp, s)
     h = (xb - xa) / N
@@ -186,13 +203,10 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                 de_b = mx * d0 + my * (d1 - dky0) + mz * (d2 - dkz0)
                 ee = GJb * d0 * d0 + EIb * ((d1 - dky0) ** 2 + (d2 - dkz0) ** 2) + mx * e0 + my * (e1 - ddky0) \
                     + mz * (e2 - ddkz0)
-                _zero(g, GE, nl)
-                _add_gradient(g, GE, n, m, width, -1, 0, exterior, val, der, tv, td, ta, de_b, 0.0, 0.0,
-                              mx, my, mz, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                _zero(g, GE, nl)  # the D rows' gradients: their D columns alone (elastic_jacobian)
+                _add_rates(g, GE, n, de_b, 0.0, 0.0)
                 _zero(g, GDB, nl)
-                _add_gradient(g, GDB, n, m, width, -1, 0, exterior, val, der, tv, td, ta, w * ee, 0.0, de_b,
-                              w * GJb * d0, w * EIb * (d1 - dky0), w * EIb * (d2 - dkz0), w * mx, w * my, w * mz,
-                              0.0, 0.0, 0.0)
+                _add_rates(g, GDB, n, w * ee, 0.0, de_b)
             # the inner tubes: u = k_b - p (p = R_x(theta) k^o_t, its X-rate q, second rate sq),
             # m_t in the backbone's axes (nx, by, bz) = (GJ (k0 + t1), EI u1, EI u2)
             for t in range(bt + 1, n):
@@ -246,15 +260,19 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                 sl = nx * d0 + by * d1 + bz * d2
                 c_th = EI * (p2 * d1 - p1 * d2)
                 c_xt = -EI * (q1 * d1 + q2 * d2)
+                c_b = w * (GJ * d0 * d0 + EI * (d1 * d1 + d2 * d2) + nx * e0 + by * e1 + bz * e2)
+                c_t = w * (GJ * d0 * dt1 + c_th * tt + c_xt)
                 _zero(g, GSL, nl)
-                _add_gradient(g, GSL, n, m, width, lt, la, exterior, val, der, tv, td, ta,
-                              w * (GJ * d0 * d0 + EI * (d1 * d1 + d2 * d2) + nx * e0 + by * e1 + bz * e2),
-                              w * (GJ * d0 * dt1 + c_th * tt + c_xt), sl, wG * d0, wE * d1, wE * d2,
-                              w * nx, w * by, w * bz, wG * d0, 0.0, w * c_th)
+                if variant_energy:
+                    _add_d_gradient(g, GSL, n, la, exterior, c_b, c_t, sl, w * c_th)
+                else:
+                    _add_gradient(g, GSL, n, m, width, lt, la, exterior, val, der, tv, td, ta, c_b, c_t, sl,
+                                  wG * d0, wE * d1, wE * d2, w * nx, w * by, w * bz, wG * d0, 0.0, w * c_th)
                 for j in range(nl):
-                    gsl = g[GSL + j]
-                    dKl[bt, j] += gsl
-                    dKl[t, j] -= gsl
+                    if j < n or j >= nd:
+                        gsl = g[GSL + j]
+                        dKl[bt, j] += gsl
+                        dKl[t, j] -= gsl
                 # the tube's own rows K[lt + i] += w (tq ta_i + nx tv_i) and the coupling stq += w tq:
                 # w nx's gradient is wG on the backbone's and the tube's torsion blocks (in the Gauss
                 # sums) and its D rates
@@ -283,9 +301,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                         dKl[lt + i, j] += v_i * g[GNX + j] + ev * g[GRT + j]
                 if variant_energy:  # e_t = 1/2 (GJ u0^2 + EI |u|^2) and w de_t/dX along the tube
                     c_th = EI * (u1 * p2 - u2 * p1) if exterior else 0.0
-                    _add_gradient(g, GE, n, m, width, lt, la, exterior, val, der, tv, td, ta,
-                                  nx * d0 + by * d1 + bz * d2, nx * dt1 + c_th * tt - EI * (u1 * q1 + u2 * q2), 0.0,
-                                  nx, by, bz, 0.0, 0.0, 0.0, nx, 0.0, c_th)
+                    _add_d_gradient(g, GE, n, la, exterior, nx * d0 + by * d1 + bz * d2,
+                                    nx * dt1 + c_th * tt - EI * (u1 * q1 + u2 * q2), 0.0, c_th)
                     s1q = ct * dday0 - st * ddaz0
                     s2q = st * dday0 + ct * ddaz0
                     v0 = d0 + dt1
@@ -299,14 +316,14 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     c_th = EI * (p2 * v1 + u1 * (q2 + t1 * p1) - p1 * v2 + u2 * (t1 * p2 - q1)) if exterior else 0.0
                     c_xt = EI * (-q1 * v1 + u1 * (tt * q2 - s1q) - q2 * v2 - u2 * (s2q + tt * q1))
                     _zero(g, GDT, nl)
-                    _add_gradient(g, GDT, n, m, width, lt, la, exterior, val, der, tv, td, ta,
-                                  w * (c_k0 * d0 + c_k1 * d1 + c_k2 * d2 + nx * e0 + by * e1 + bz * e2),
-                                  w * (c_t1 * dt1 + nx * ddt1 + c_th * tt + c_xt), det,
-                                  w * c_k0, w * c_k1, w * c_k2, w * nx, w * by, w * bz, w * c_t1, w * nx, w * c_th)
+                    _add_d_gradient(g, GDT, n, la, exterior,
+                                    w * (c_k0 * d0 + c_k1 * d1 + c_k2 * d2 + nx * e0 + by * e1 + bz * e2),
+                                    w * (c_t1 * dt1 + nx * ddt1 + c_th * tt + c_xt), det, w * c_th)
                     for j in range(n):
                         rt = g[GRT + j]
                         for i in range(nl):
-                            dKl[j, i] += rt * g[GDT + i]
+                            if i < n or i >= nd:
+                                dKl[j, i] += rt * g[GDT + i]
             # the backbone's rows K[ob + a m + i] += w M_a val_i: on the D columns, and for the bending
             # moments on the inner tubes' blocks and angles
             for j in range(n):
@@ -323,7 +340,8 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     dw = g[GDW + j]
                     rb = g[GRB + j]
                     for i in range(nl):
-                        dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
+                        if i < n or i >= nd:
+                            dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
     _place_gauss_sums(dKl, n, n, m, width, fp, bt, n, w, g)  # times w, constant in the section
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
@@ -419,13 +437,24 @@ def _place_gauss_sums(out, r0, c0, m, width, fp, bt, n, scale, g):
 def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq):
     """Fill ``dK`` (nq x nq, zeroed here) with dK/dq of :func:`~ctr_fmu._kernels.elastic.elastic_force`.
 
+    In the energy variant K is the gradient of the discrete elastic energy (docs/model.md §6.8), so
+    dK/dq is symmetric: the sections compute the rows of the insertions D (the grid terms and the
+    sliding terms, the costliest gradients) on the columns that reach the D columns of dK only (the D
+    columns, and outside the guide the angle bases', whose rows dA_t have D entries), and their other
+    entries are copied from the D columns, which every other row has in full.
+
     ``work``/``work2`` are (4, m_max) scratch arrays, ``dA`` a (MAX_TUBES, nq) and ``g`` a flat
     ``N_GRAD * NL_ELASTIC`` scratch (its rows: :data:`GK0` ...), ``dKl`` and ``gstq`` local (NL_ELASTIC, NL_ELASTIC) and
     (MAX_TUBES, NL_ELASTIC) blocks, ``th0``/``stq`` MAX_TUBES vectors.
     """
     dK[:, :] = 0.0
-    for s in range(2 * ip[IP_NT]):
+    n = ip[IP_NT]
+    for s in range(2 * n):
         _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, gstq, th0, stq)
+    if variant_energy:  # the Hessian of the discrete energy: the D rows are the D columns
+        for j in range(n):
+            for c in range(n, q.shape[0]):
+                dK[j, c] = dK[c, j]
 
 
 @njit
