@@ -149,7 +149,9 @@ def track(model, path: np.ndarray, forces: np.ndarray, start: Equilibrium, *,
                     continue
                 return done("infeasible", f"stopped before leaving the feasible set: {e}", k, e)
             x_pred = cur.q_s + (t - s) * _tangent(model, cur, cur_jac, dq_b, dF)
-            r = solve_shape(model, q_t, F_t, x_pred, cur_jac[nb:, nb:], tol=tol, max_iter=max_iter, max_time=time_left(deadline),
+            # the previous point's shape Jacobian, its grid moved to q_t's insertions (docs/model.md §6.7)
+            start_jac = model.moved_grid_jacobian(cur_jac[nb:, nb:], cur.q_b, q_t)
+            r = solve_shape(model, q_t, F_t, x_pred, start_jac, tol=tol, max_iter=max_iter, max_time=time_left(deadline),
                             time_limit=limit)
             trial = trial_jac = trial_st = None
             verdict = "newton failed"
