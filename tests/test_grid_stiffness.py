@@ -80,3 +80,23 @@ def test_a_warm_forward_after_a_move_of_the_grid_takes_fewer_iterations_with_the
         assert with_change.converged and without.converged
         assert with_change.iterations < without.iterations, step
         assert np.allclose(with_change.q_s, without.q_s, rtol=0.0, atol=1e-8 * np.abs(without.q_s).max())
+
+
+def test_a_quasistatic_path_takes_fewer_iterations_with_the_moved_jacobian(robot, monkeypatch):
+    """``follow`` over 10 mm of insertion in 1 mm points at order 3 under the bench's force: each
+    substep starts from the previous point's exact Jacobian moved to its insertions, and the path
+    reaches the same equilibria in fewer Broyden iterations than from the unmoved Jacobian."""
+    r = robot.with_discretisation(basis_order=3)
+    path = np.column_stack([np.linspace(0.040, 0.050, 11), np.linspace(0.080, 0.090, 11), np.zeros(11), np.zeros(11)])
+
+    def iterations_and_end():
+        res = ctr_fmu.follow(r, path, START_FORCE_N, frame="spatial")
+        assert res.completed, res.message
+        return sum(e.iterations for e in res.equilibria[1:]), res.equilibria[-1].q_s
+
+    with_change, end = iterations_and_end()
+    with monkeypatch.context() as m:
+        m.setattr(StaticModel, "moved_grid_jacobian", lambda self, J, *args: J)
+        without, end_without = iterations_and_end()
+    assert with_change < without
+    assert np.allclose(end, end_without, rtol=0.0, atol=1e-7 * np.abs(end_without).max())
