@@ -53,9 +53,14 @@ from .strain import GAUSS, angle_gradient, angle_value, block_basis, mode_value
 
 SQRT3 = np.sqrt(3.0)
 
-# per-step record of the forward sweep
+# per-step record of the forward sweep: the Gauss points' strains (xa, xb), their X-derivatives
+# (angular), the increment, its exponential and the basis values at both points (va, vb)
 TR_XA, TR_XB, TR_DXA, TR_DXB, TR_OM, TR_R, TR_P, TR_VA = 0, 6, 12, 15, 18, 24, 33, 36
 TR_MMAX = M_MAX  # functions per mode of the highest basis order
+# the optional second record, for the analytic Jacobian: the basis' X-derivatives at both Gauss
+# points (DR_DA, then DR_DA + TR_MMAX) and the strains' second X-derivatives (angular) at each
+DR_DA, DR_DDA, DR_DDB = 0, 2 * TR_MMAX, 2 * TR_MMAX + 3
+DR_WIDTH = DR_DDB + 3
 
 
 def trajectory_width(mmax: int = TR_MMAX) -> int:
@@ -87,9 +92,10 @@ def simpson_weight(n, N):
 
 
 @njit
-def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work):
+def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work, rec):
     """Zanna-Magnus sweep of one section from the node frame ``frames[f0]`` (set by the caller):
-    records each step in ``traj[s0 + k]`` and the node frames ``frames[f0 + k + 1]``."""
+    records each step in ``traj[s0 + k]`` (and, unless ``rec`` is None, its basis' derivatives in
+    ``rec[s0 + k]``: ``DR_*``) and the node frames ``frames[f0 + k + 1]``."""
     val, der, der2, anti = work[0], work[1], work[2], work[3]
     m = ip[IP_M + ip[IP_BSEC + block]]
     h = (b0 - a0) / N
@@ -109,6 +115,12 @@ def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work):
             row[xo + 3] = 1.0
             for i in range(m):
                 row[vo + i] = val[i]
+            if rec is not None:  # a compile-time branch: rec is None or an array
+                dr = rec[s0 + k]
+                for i in range(m):
+                    dr[DR_DA + gi * TR_MMAX + i] = der[i]
+                for a in range(3):
+                    dr[(DR_DDA if gi == 0 else DR_DDB) + a] = mode_value(q, ip, block, a, m, der2)
         xa = row[TR_XA:TR_XA + 6]
         xb = row[TR_XB:TR_XB + 6]
         om = row[TR_OM:TR_OM + 6]
@@ -129,9 +141,11 @@ def _forward_section(q, ip, fp, block, N, a0, b0, frames, f0, traj, s0, work):
 
 
 @njit
-def forward_kinematics(q, ip, fp, frames, traj, work):
+def forward_kinematics(q, ip, fp, frames, traj, work, rec=None):
     """Node frames of the exterior sections (``frames``, their steps + 1 each, section by section;
-    the first node of each is the backbone's frame at the section's start) and the per-step record."""
+    the first node of each is the backbone's frame at the section's start) and the per-step record
+    (and unless ``rec`` is None, an (n_steps, DR_WIDTH) array, the basis' derivatives at the Gauss
+    points: ``DR_*``)."""
     n = ip[IP_NT]
     rot_x_into(angle_value(q, ip, fp, 0, work), frames[0])  # g_x(roll), seed eq. 4
     f0 = 0
@@ -139,7 +153,7 @@ def forward_kinematics(q, ip, fp, frames, traj, work):
         s = n + p
         N = ip[IP_N + s]
         xa, xb = section_span(q, ip, fp, s)
-        _forward_section(q, ip, fp, ip[IP_SB0 + s], N, xa + q[p], xb + q[p], frames, f0, traj, f0 - p, work)
+        _forward_section(q, ip, fp, ip[IP_SB0 + s], N, xa + q[p], xb + q[p], frames, f0, traj, f0 - p, work, rec)
         if p < n - 1:  # the next backbone's frame at the interface: g_p(L_p) g_x(I_p)
             theta = angle_value(q, ip, fp, ip[IP_EXI + p], work)
             g = frames[f0 + N]

@@ -42,6 +42,10 @@ import numpy as np
 from ._jit import njit
 from .elastic_tangent import G_SIZE, NL_ELASTIC, elastic_jacobian
 from .kinematics import (
+    DR_DA,
+    DR_DDA,
+    DR_DDB,
+    DR_WIDTH,
     TR_DXA,
     TR_DXB,
     TR_MMAX,
@@ -72,7 +76,7 @@ from .layout import (
     vector_padded,
 )
 from .se3 import ad_into, tangent_coefficient_derivatives, tangent_coefficients
-from .strain import GAUSS, angle_gradient, angle_hessian, block_basis, mode_value
+from .strain import GAUSS, angle_gradient, angle_hessian
 
 SQRT3 = np.sqrt(3.0)
 C_ZANNA = SQRT3 / 12.0
@@ -94,7 +98,7 @@ def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
             np.zeros(G_SIZE), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
             np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
             np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
-            np.zeros(4 * 6 * NL_PAD), np.zeros((6, 6 + NL_PAD)))
+            np.zeros(4 * 6 * NL_PAD), np.zeros((6, 6 + NL_PAD)), np.zeros((n_steps, DR_WIDTH)))
 
 
 @njit(inline="always")
@@ -430,7 +434,7 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
 
 @njit
-def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work):
+def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
     """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
 
     With ``ua_l``/``ub_l`` the derivatives of the Gauss-point strains xa, xb (angular only),
@@ -440,8 +444,9 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
                + c (ua_l x ub_m + ua_m x ub_l) . nu_w + (h/2)(d2xa_lm + d2xb_lm) . nu_w
                + c (d2xb_lm . ra - d2xa_lm . rb),
 
-    where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D).
-    ``U`` is an (8, NL_PAD) scratch.
+    where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D), the basis'
+    derivatives and the strains' second derivatives read from the step's second record ``drow``
+    (``forward_kinematics`` with a ``rec``). ``U`` is an (8, NL_PAD) scratch.
     """
     nl = n + 3 * m
     xa = row[TR_XA:TR_XA + 6]
@@ -456,13 +461,9 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
     B = 0.0
     for r in range(6):
         B += lead[r] * nu[r]
-    wa = work[0]
-    wb = work[1]
-    block_basis(ip, fp, block, Xa, wa[0], wa[1], wa[2], wa[3])
-    block_basis(ip, fp, block, Xb, wb[0], wb[1], wb[2], wb[3])
     for a in range(3):  # xi''(X) at both Gauss points
-        dda[a] = mode_value(q, ip, block, a, m, wa[2])
-        ddb[a] = mode_value(q, ip, block, a, m, wb[2])
+        dda[a] = drow[DR_DDA + a]
+        ddb[a] = drow[DR_DDB + a]
     for j in range(n):
         ca[j] = point_rate(fp, s, fa, p, j)
         cb[j] = point_rate(fp, s, fb, p, j)
@@ -534,7 +535,7 @@ def _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb,
             de = cb[j] * (0.5 * h * nu[a] + c * ra[a])
             for i in range(m):
                 l = n + a * m + i
-                val = al * U[a, l] + be * U[3 + a, l] + ga * wa[1][i] + de * wb[1][i]
+                val = al * U[a, l] + be * U[3 + a, l] + ga * drow[DR_DA + i] + de * drow[DR_DA + TR_MMAX + i]
                 H[j, l] += val
                 H[l, j] += val
 
@@ -631,8 +632,8 @@ def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, w, j
 
 
 @njit
-def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line, grav,
-                             work, v, Hl, phis, lams, wacc, SG):
+def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
+                             grav, v, Hl, phis, lams, wacc, SG):
     """Backward sweep of exterior section s: subtracts from ``jac`` the step terms of dQ (module
     docstring) and carries ``Ls``/``dLs`` (spatial wrench beyond the current node) to node 0, whose
     own load is included on exit; the last node's load is added on entry.
@@ -652,7 +653,6 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
     nlp = padded_width(nl)
     nq = q.shape[0]
     xa0, xb0 = section_span(q, ip, fp, s)
-    a0 = xa0 + q[p]
     h = (xb0 - xa0) / N
     mu = v[0]
     nu = v[1]
@@ -701,9 +701,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
         # local Hessian: G^T (d(T^T mu)/dOm) G + d^2(Om . nu)/dq^2
         fa = (k + GAUSS[0]) / N
         fb = (k + GAUSS[1]) / N
-        Xa = a0 + (k + GAUSS[0]) * h
-        Xb = a0 + (k + GAUSS[1]) * h
-        _increment_hessian(q, ip, fp, block, row, nu, h, s, N, n, p, fa, fb, Xa, Xb, m, H, U, v, work)
+        _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, fa, fb, m, H, U, v)
         _tangent_transpose_derivative(om, mu, Dm, v)
         for r in range(3):  # DG = Dm G, in U's rows (Dm's (v, v) block is zero)
             d0, d1, d2, d3, d4, d5 = Dm[r, 0], Dm[r, 1], Dm[r, 2], Dm[r, 3], Dm[r, 4], Dm[r, 5]
@@ -780,7 +778,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, s0, frames, f0, Jn, Gs, TGs, Ls
 
 @njit
 def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, traj, jac,
-                      Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG):
+                      Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG, drec):
     """Fill ``jac`` (nq x nq) with dR/dq of :func:`~ctr_fmu._kernels.residual.evaluate` at ``q``; also
     refreshes ``frames``/``traj``. The other arguments are the arrays of :func:`jacobian_workspace`.
     Returns whether every entry of ``jac`` is finite."""
@@ -790,7 +788,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     w0 = work[0]
     w1 = work[1]
     elastic_jacobian(q, ip, fp, variant_energy, jac, w0, w1, rows[RW_DA:RW_DA + MAX_TUBES], G, dKl, gstq, sc[0], sc[1])
-    forward_kinematics(q, ip, fp, frames, traj, w0)
+    forward_kinematics(q, ip, fp, frames, traj, w0, drec)
     # forward sweep of the node Jacobians: the orifice frame, the sections and their interfaces
     Gs = steps[0]
     TGs = steps[1]
@@ -851,8 +849,8 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
         s0 -= N
         if has_g:
             mu_line += tube_constant(fp, p, FP_MU)
-        _section_wrench_tangents(q, ip, fp, n + p, traj, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
-                                 grav, work, v, Hl, phis, lams, wacc, SG)
+        _section_wrench_tangents(q, ip, fp, n + p, traj, drec, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
+                                 grav, v, Hl, phis, lams, wacc, SG)
         # Q += (e1 . Lambda) d(angle)/dq at the section's first node: the orifice roll or an interface angle
         e = 0 if p == 0 else ip[IP_EXI + p - 1]
         _body_wrench(frames[f0], Ls, lam)
