@@ -44,7 +44,7 @@ def parts(order: int) -> dict:
     q = forward(robot, TABLE2_Q_B, F).q
     a = model.arrays
     ws = model._jac_ws
-    Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG = ws
+    Jn, steps, rows, G, work, v, Hl, dKl, gstq, sc, phis, lams, wacc, SG, drec = ws
     n = int(a.ip[IP_NT])
 
     def residual():
@@ -62,7 +62,7 @@ def parts(order: int) -> dict:
             lambda s=s: _section_tangent(q, a.ip, a.fp, s, model.variant_energy, model._jac, work[0], work[1], dA, G,
                                          dKl, gstq, sc[0], sc[1]), residual)
     out["forward kinematics"] = in_residuals(lambda: forward_kinematics(q, a.ip, a.fp, model._frames, model._traj,
-                                                                        work[0]), residual)
+                                                                        work[0], drec), residual)
     Ls, dLs, dr = v[4], rows[tangent.RW_LS:tangent.RW_LS + 6], rows[tangent.RW_DR:tangent.RW_DR + 3]
     f0 = s0 = 0
     for p in range(n):
@@ -72,8 +72,8 @@ def parts(order: int) -> dict:
                                                                steps[0], steps[1], v, Hl, phis, lams), residual)
         out[f"wrench sweep section {n + p}"] = in_residuals(
             lambda p=p, f0=f0, s0=s0: tangent._section_wrench_tangents(
-                q, a.ip, a.fp, n + p, model._traj, s0, model._frames, f0, Jn, steps[0], steps[1], Ls, dLs, dr,
-                model._jac, 0.0, model.gravity, work, v, Hl, phis, lams, wacc, SG), residual)
+                q, a.ip, a.fp, n + p, model._traj, drec, s0, model._frames, f0, Jn, steps[0], steps[1], Ls, dLs,
+                dr, model._jac, 0.0, model.gravity, v, Hl, phis, lams, wacc, SG), residual)
         f0 += N + 1
         s0 += N
     return out
