@@ -116,6 +116,22 @@ def test_the_copy_holds_only_the_layers_the_units_run_and_no_cache_of_ctr_fmu(fm
         assert package.encode() in pickled and b"ctr_fmu." not in pickled
 
 
+
+def test_a_build_under_a_user_numba_cache_dir_still_ships_the_copys_cache(fmu_dir, tmp_path, monkeypatch):
+    """``NUMBA_CACHE_DIR`` set in the builder's environment (a CI runner's, a container's) must not
+    send the copy's compiled kernels there: the FMU ships them in ``resources/<package>``, as one
+    built without it does, and nothing of the copy lands in the user's cache directory."""
+    from ctr_fmu.cosim.fmubuild import build_fmu
+
+    user_cache = tmp_path / "numba-cache"
+    user_cache.mkdir()
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(user_cache))
+    fmu = build_fmu("robot", MODELS / "table1.toml", tmp_path / "out")
+    with zipfile.ZipFile(fmu) as built, zipfile.ZipFile(fmu_dir / FMU_FILES["robot"]) as reference:
+        shipped = sorted(n for n in built.namelist() if n.endswith((".nbi", ".nbc")))
+        assert shipped and shipped == sorted(n for n in reference.namelist() if n.endswith((".nbi", ".nbc")))
+    assert not any(p.suffix in (".nbi", ".nbc") for p in user_cache.rglob("*"))
+
 def test_outputs_are_defined_in_initialisation_mode(fmu_dir, robot, tmp_path):
     """An FMU master may read the outputs in initialisation mode: they solve the inputs set so far,
     change when an input changes, and exitInitializationMode keeps them."""
