@@ -57,11 +57,11 @@ print(json.dumps(out))
 """
 
 
-def _run_fmus(python, fmu_dir, robot) -> dict:
+def _run_fmus(python, fmu_dir, robot, **env) -> dict:
     tau_b = ctr_fmu.forward(robot, Q_B, FORCE, frame="spatial").tau_b.tolist()
     done = subprocess.run([str(python), "-c", _RUN_FMUS, str(fmu_dir), json.dumps([Q_B, FORCE, tau_b]),
                            json.dumps(FMU_FILES)], capture_output=True, text=True, timeout=900,
-                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"}, cwd=fmu_dir)
+                          env={k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | env, cwd=fmu_dir)
     assert done.returncode == 0, done.stderr[-3000:]
     return json.loads(done.stdout)
 
@@ -91,6 +91,15 @@ def test_fmus_never_import_the_hosts_ctr_fmu(fmu_dir, robot):
     assert seen["ctr_fmu_findable"]  # the host has ctr_fmu installed ...
     _check_runs(seen)
     assert "ctr_fmu" not in seen["modules"] and len(seen["modules"]) == 1  # ... and the FMUs run their copy
+
+
+def test_fmus_load_their_shipped_cache_in_a_host_that_sets_numba_cache_dir(fmu_dir, robot, tmp_path):
+    """A host whose ``NUMBA_CACHE_DIR`` points elsewhere: the FMUs still run on the cache they ship
+    (``_kernels._jit.IN_TREE_CACHE``): nothing recompiled in the extraction, nothing written there."""
+    user_cache = tmp_path / "numba-cache"
+    user_cache.mkdir()
+    _check_runs(_run_fmus(sys.executable, fmu_dir, robot, NUMBA_CACHE_DIR=str(user_cache)))
+    assert not any(p.suffix in (".nbi", ".nbc") for p in user_cache.rglob("*"))
 
 
 def _hash(fmu_dir) -> str:

@@ -15,6 +15,12 @@ a helper of another file would keep stale machine code when only the helper chan
 source is kept in ``__pycache__/kernel-sources.nbstamp``, and when it differs the cached kernels are
 deleted before anything compiles.
 
+A renamed copy of the package (the one an FMU ships, docs/cosim.md; its top-level name is not
+``ctr_fmu``) keeps its numba cache beside its sources whatever ``NUMBA_CACHE_DIR`` says, so that the
+build compiles into the cache the FMU ships and a host that sets the variable still loads that cache
+instead of compiling the copy again (:data:`IN_TREE_CACHE`; a read-only extraction falls through to
+numba's other locations as before).
+
 A kernel that only reads and writes its callers' arrays compiles without numba's reference counting
 (numba's ``_nrt=False``): otherwise every array view it makes (a row, a slice, an inlined helper's
 array argument) costs a call to ``NRT_incref`` and one to ``NRT_decref``. They were a tenth of the
@@ -29,6 +35,7 @@ import os
 from pathlib import Path
 
 STAMP = "kernel-sources.nbstamp"
+IN_TREE_CACHE = __name__.split(".")[0] != "ctr_fmu"  # a renamed copy: its cache stays in its tree
 
 
 def drop_stale_cache(folder: Path = Path(__file__).resolve().parent) -> bool:
@@ -61,7 +68,7 @@ if os.environ.get("CTR_FMU_NO_JIT", "") not in ("", "0"):
 else:
     import numba
     import numba.core.cpu
-    from numba.core import types
+    from numba.core import config, types
     from numba.core.registry import CPUDispatcher
 
     class _TypeDispatcher(CPUDispatcher):
@@ -72,7 +79,13 @@ else:
                                              {k: types.unliteral(v) for k, v in kws.items()})
 
     def _compile(fn, opts):
-        dispatcher = numba.njit(**opts)(fn)
+        saved = config.CACHE_DIR
+        if IN_TREE_CACHE:  # numba picks the cache's location here, from config.CACHE_DIR first
+            config.CACHE_DIR = ""
+        try:
+            dispatcher = numba.njit(**opts)(fn)
+        finally:
+            config.CACHE_DIR = saved
         dispatcher.__class__ = _TypeDispatcher
         return dispatcher
 

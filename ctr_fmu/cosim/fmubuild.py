@@ -210,7 +210,7 @@ def build_fmu(unit: str, robot_file, dest, *, shape_samples: int = 50, field_deg
         with copy_lock(root, package):
             done = subprocess.run([sys.executable, "-c", _CHILD, str(stage), str(root), package, unit,
                                    robot_file.name, str(int(shape_samples)), str(dest.resolve()), script,
-                                   str(fmi_version)], capture_output=True, text=True, env=_child_environment())
+                                   str(fmi_version)], capture_output=True, text=True)
             if done.returncode != 0:
                 raise RuntimeError(f"building the {unit} FMU (FMI {fmi_version}.0) failed:\n{done.stdout}{done.stderr}")
             fmu = dest / f"{model}.fmu"
@@ -246,16 +246,10 @@ def _stage_package(source: Path, target: Path) -> None:
         os.utime(out, (SOURCE_STAMP, SOURCE_STAMP))
 
 
-def _child_environment() -> dict:
-    """The build child's environment: the caller's without ``NUMBA_CACHE_DIR``, which would send the
-    copy's compiled kernels there instead of into the copy's own ``__pycache__``, the cache the FMU
-    ships (an FMU built so would recompile on its first step in every extraction)."""
-    return {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
-
-
 def _add_numba_cache(fmu: Path, root: Path, package: str) -> None:
     """Append the compiled copy's numba cache to ``resources/<package>`` (pythonfmu and pythonfmu3
-    skip __pycache__); a compiled copy without one is an error (the build compiled it somewhere else)."""
+    skip __pycache__); a compiled copy without one is an error (the build compiled it somewhere else:
+    the copy keeps its cache in its tree, ``_kernels._jit.IN_TREE_CACHE``)."""
     files = sorted(p for p in (root / package).rglob("__pycache__/*") if p.suffix in (".nbi", ".nbc", ".nbstamp"))
     if JIT and not any(p.suffix == ".nbi" for p in files):
         raise RuntimeError(f"the compiled copy {root / package} holds no numba cache to ship: the build's kernels "
