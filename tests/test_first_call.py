@@ -1,6 +1,8 @@
 """The first call works (docs/discretisation.md section 6): compilation happens before any solver
 clock starts, a cold cache says so in one line, and a time-limit message names the limit."""
 
+from pathlib import Path
+
 from conftest import TABLE2_Q_B
 
 import ctr_fmu
@@ -46,3 +48,31 @@ def test_a_changed_kernel_source_drops_the_cached_kernels(tmp_path):
     assert not drop_stale_cache(tmp_path) and cached.exists()  # unchanged sources: the cache stays
     (tmp_path / "helper.py").write_text("x = 2\n")
     assert drop_stale_cache(tmp_path) and not cached.exists()
+
+
+def test_a_changed_kernel_source_drops_the_cached_kernels_under_numba_cache_dir(tmp_path):
+    """With NUMBA_CACHE_DIR set numba caches a folder's kernels in its own folder there (named as
+    numba's UserProvidedCacheLocator names it): an edit of a helper must drop those too."""
+    import numba
+    from numba.core.caching import UserProvidedCacheLocator
+
+    from ctr_fmu._kernels._jit import STAMP, cache_folders, drop_stale_cache
+
+    sources, user = tmp_path / "kernels", tmp_path / "numba-cache"
+    sources.mkdir()
+    (sources / "helper.py").write_text("x = 1\n")
+    (sources / "kernel.py").write_text("import numba\n\n@numba.njit(cache=True)\ndef f(x):\n    return x + 1\n")
+    saved = numba.config.CACHE_DIR
+    try:  # numba's own locator for the kernel's file: the folder cache_folders names
+        numba.config.CACHE_DIR = str(user)
+        located = UserProvidedCacheLocator.from_function(lambda: 0, str(sources / "kernel.py")).get_cache_path()
+    finally:
+        numba.config.CACHE_DIR = saved
+    folder = cache_folders(sources, str(user))[1]
+    assert Path(located) == folder
+    assert drop_stale_cache(sources, str(user)) and (folder / STAMP).is_file()
+    cached = folder / "kernel.f-4.py311.nbi"
+    cached.write_bytes(b"index")
+    assert not drop_stale_cache(sources, str(user)) and cached.exists()
+    (sources / "helper.py").write_text("x = 2\n")
+    assert drop_stale_cache(sources, str(user)) and not cached.exists()

@@ -12,8 +12,9 @@ compile time) without changing any kernel.
 numba keys a cached kernel by its own source file's stamp only, so a kernel that calls (or inlines)
 a helper of another file would keep stale machine code when only the helper changed (an upgrade, a
 ``git pull``, an edit). :func:`drop_stale_cache` guards against that: the digest of every kernel
-source is kept in ``__pycache__/kernel-sources.nbstamp``, and when it differs the cached kernels are
-deleted before anything compiles.
+source is kept in ``kernel-sources.nbstamp`` beside the cached kernels (``__pycache__``, and the
+folder numba uses for them under ``NUMBA_CACHE_DIR`` when that is set: :func:`cache_folders`), and
+when it differs the cached kernels are deleted before anything compiles.
 
 A renamed copy of the package (the one an FMU ships, docs/cosim.md; its top-level name is not
 ``ctr_fmu``) keeps its numba cache beside its sources whatever ``NUMBA_CACHE_DIR`` says, so that the
@@ -38,25 +39,40 @@ STAMP = "kernel-sources.nbstamp"
 IN_TREE_CACHE = __name__.split(".")[0] != "ctr_fmu"  # a renamed copy: its cache stays in its tree
 
 
-def drop_stale_cache(folder: Path = Path(__file__).resolve().parent) -> bool:
-    """Delete ``folder``'s cached kernels if its sources changed since they were compiled; returns
-    whether it did. A read-only install is left as it is (numba then recompiles in memory)."""
+def cache_folders(folder: Path, cache_dir: str = "") -> list[Path]:
+    """Where numba keeps the cached kernels of ``folder``'s sources: its ``__pycache__`` and, with a
+    ``cache_dir`` (numba's ``config.CACHE_DIR``, from ``NUMBA_CACHE_DIR``) outside a renamed copy,
+    numba's folder for them there (``UserProvidedCacheLocator``'s path: the folder's name and the
+    SHA-1 of its absolute path)."""
+    folders = [folder / "__pycache__"]
+    if cache_dir and not IN_TREE_CACHE:
+        path = str(folder.resolve())
+        folders.append(Path(cache_dir) / f"{Path(path).name}_{hashlib.sha1(path.encode()).hexdigest()}")
+    return folders
+
+
+def drop_stale_cache(folder: Path = Path(__file__).resolve().parent, cache_dir: str = "") -> bool:
+    """Delete ``folder``'s cached kernels (in each of :func:`cache_folders`) if its sources changed
+    since they were compiled; returns whether it did. A read-only cache is left as it is (numba then
+    recompiles in memory)."""
     digest = hashlib.sha256(b"".join(f.name.encode() + f.read_bytes() for f in sorted(folder.glob("*.py")))).hexdigest()
-    cache = folder / "__pycache__"
-    stamp = cache / STAMP
-    try:
-        if stamp.read_text() == digest:
-            return False
-    except OSError:
-        pass
-    try:
-        for f in cache.glob("*.nb[ic]"):
-            f.unlink()
-        cache.mkdir(exist_ok=True)
-        stamp.write_text(digest)
-    except OSError:
-        return False
-    return True
+    dropped = False
+    for cache in cache_folders(folder, cache_dir):
+        stamp = cache / STAMP
+        try:
+            if stamp.read_text() == digest:
+                continue
+        except OSError:
+            pass
+        try:
+            for f in cache.glob("*.nb[ic]"):
+                f.unlink()
+            cache.mkdir(parents=True, exist_ok=True)
+            stamp.write_text(digest)
+        except OSError:
+            continue
+        dropped = True
+    return dropped
 
 
 if os.environ.get("CTR_FMU_NO_JIT", "") not in ("", "0"):
@@ -99,7 +115,7 @@ else:
         return _compile(fn, opts) if fn is not None else (lambda f: _compile(f, opts))
 
     JIT = True
-    drop_stale_cache()
+    drop_stale_cache(cache_dir=config.CACHE_DIR)
 
 
 def kernel_dispatchers():
