@@ -110,11 +110,14 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     folder = Path(tempfile.mkdtemp(prefix="ctr-fmu-ab-"))
     export_package(args.revision, folder)
-    sys.path.insert(0, str(folder))
+    sys.path[:0] = [str(folder), str(REPO)]  # the working tree's package, not an installed one
     import importlib
 
     base = importlib.import_module(BASE_NAME)
     import ctr_fmu as new
+
+    if Path(new.__file__).resolve().parent != REPO / "ctr_fmu":
+        raise SystemExit(f"imported {new.__file__}, not the working tree's package in {REPO}")
 
     print(f"{args.revision} (base) against the working tree, basis order {args.order}, {args.rounds} rounds")
     for kind in args.work:
