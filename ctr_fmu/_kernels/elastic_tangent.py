@@ -444,8 +444,9 @@ def elastic_jacobian(q, ip, fp, variant_energy, dK, work, work2, dA, g, dKl, gst
     entries are copied from the D columns, which every other row has in full.
 
     ``work``/``work2`` are (4, m_max) scratch arrays, ``dA`` a (MAX_TUBES, nq) and ``g`` a flat
-    ``N_GRAD * NL_ELASTIC`` scratch (its rows: :data:`GK0` ...), ``dKl`` and ``gstq`` local (NL_ELASTIC, NL_ELASTIC) and
-    (MAX_TUBES, NL_ELASTIC) blocks, ``th0``/``stq`` MAX_TUBES vectors.
+    :data:`G_SIZE` scratch (its rows: :data:`GDW` ..., then the Gauss sums), ``dKl`` and ``gstq``
+    local (NL_ELASTIC, NL_ELASTIC) and (MAX_TUBES, NL_ELASTIC) blocks, ``th0``/``stq`` MAX_TUBES
+    vectors.
     """
     dK[:, :] = 0.0
     n = ip[IP_NT]
