@@ -41,20 +41,21 @@ IN_TREE_CACHE = __name__.split(".")[0] != "ctr_fmu"  # a renamed copy: its cache
 
 def cache_folders(folder: Path, cache_dir: str = "") -> list[Path]:
     """Where numba keeps the cached kernels of ``folder``'s sources: its ``__pycache__`` and, with a
-    ``cache_dir`` (numba's ``config.CACHE_DIR``, from ``NUMBA_CACHE_DIR``) outside a renamed copy,
-    numba's folder for them there (``UserProvidedCacheLocator``'s path: the folder's name and the
-    SHA-1 of its absolute path)."""
+    ``cache_dir`` (numba's ``config.CACHE_DIR``, from ``NUMBA_CACHE_DIR``), the folder numba's
+    ``UserProvidedCacheLocator`` names for them there."""
     folders = [folder / "__pycache__"]
-    if cache_dir and not IN_TREE_CACHE:
-        path = str(folder.resolve())
-        folders.append(Path(cache_dir) / f"{Path(path).name}_{hashlib.sha1(path.encode()).hexdigest()}")
+    if cache_dir:
+        from numba.core.caching import UserProvidedCacheLocator
+
+        folders.append(Path(cache_dir) / UserProvidedCacheLocator.get_suitable_cache_subpath(str(folder / "_.py")))
     return folders
 
 
-def drop_stale_cache(folder: Path = Path(__file__).resolve().parent, cache_dir: str = "") -> bool:
+def drop_stale_cache(folder: Path = Path(os.path.abspath(__file__)).parent, cache_dir: str = "") -> bool:
     """Delete ``folder``'s cached kernels (in each of :func:`cache_folders`) if its sources changed
     since they were compiled; returns whether it did. A read-only cache is left as it is (numba then
-    recompiles in memory)."""
+    recompiles in memory). The folder is named as numba names it (the module's absolute path, links
+    not resolved), which the user cache folder's name depends on."""
     digest = hashlib.sha256(b"".join(f.name.encode() + f.read_bytes() for f in sorted(folder.glob("*.py")))).hexdigest()
     dropped = False
     for cache in cache_folders(folder, cache_dir):
@@ -115,7 +116,7 @@ else:
         return _compile(fn, opts) if fn is not None else (lambda f: _compile(f, opts))
 
     JIT = True
-    drop_stale_cache(cache_dir=config.CACHE_DIR)
+    drop_stale_cache(cache_dir="" if IN_TREE_CACHE else config.CACHE_DIR)
 
 
 def kernel_dispatchers():

@@ -73,6 +73,13 @@ def _zero(g, o, nl):
 
 
 @njit(inline="always")
+def _reaches_d_columns(j, n, nd):
+    """Whether local column j of a D row is computed in the section: the D columns and those from
+    ``nd`` on (``nd = nr`` in the energy variant: the angle bases' only, :func:`elastic_jacobian`)."""
+    return j < n or j >= nd
+
+
+@njit(inline="always")
 def _add_rates(g, o, n, cb, ct, cw):
     """The D part of :func:`_add_gradient`: ``g[o + j] += cb dX_b/dD_j + ct dX_t/dD_j + cw 1/2 dh/dD_j``."""
     for j in range(n):
@@ -269,7 +276,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     _add_gradient(g, GSL, n, m, width, lt, la, exterior, val, der, tv, td, ta, c_b, c_t, sl,
                                   wG * d0, wE * d1, wE * d2, w * nx, w * by, w * bz, wG * d0, 0.0, w * c_th)
                 for j in range(nl):
-                    if j < n or j >= nd:
+                    if _reaches_d_columns(j, n, nd):
                         gsl = g[GSL + j]
                         dKl[bt, j] += gsl
                         dKl[t, j] -= gsl
@@ -322,7 +329,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     for j in range(n):
                         rt = g[GRT + j]
                         for i in range(nl):
-                            if i < n or i >= nd:
+                            if _reaches_d_columns(i, n, nd):
                                 dKl[j, i] += rt * g[GDT + i]
             # the backbone's rows K[ob + a m + i] += w M_a val_i: on the D columns, and for the bending
             # moments on the inner tubes' blocks and angles
@@ -340,7 +347,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     dw = g[GDW + j]
                     rb = g[GRB + j]
                     for i in range(nl):
-                        if i < n or i >= nd:
+                        if _reaches_d_columns(i, n, nd):
                             dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
     _place_gauss_sums(dKl, n, n, m, width, fp, bt, n, w, g)  # times w, constant in the section
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
