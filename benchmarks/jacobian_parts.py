@@ -69,10 +69,10 @@ def parts(order: int) -> dict:
         N = int(a.ip[IP_N + n + p])
         out[f"frame sweep section {n + p}"] = in_residuals(
             lambda p=p, f0=f0: tangent._section_frame_tangents(q, a.ip, a.fp, n + p, model._traj, f0 - p, Jn, f0,
-                                                               steps[0], steps[1], v, Hl, phis, lams), residual)
+                                                               steps, v, Hl, phis, lams), residual)
         out[f"wrench sweep section {n + p}"] = in_residuals(
             lambda p=p, f0=f0, s0=s0: tangent._section_wrench_tangents(
-                q, a.ip, a.fp, n + p, model._traj, drec, s0, model._frames, f0, Jn, steps[0], steps[1], Ls, dLs,
+                q, a.ip, a.fp, n + p, model._traj, drec, s0, model._frames, f0, Jn, steps, Ls, dLs,
                 dr, model._jac, 0.0, model.gravity, v, Hl, phis, lams, wacc, SG), residual)
         f0 += N + 1
         s0 += N

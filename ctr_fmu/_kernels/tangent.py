@@ -27,9 +27,10 @@ so that
 with ``nu_k = T_k^T mu_k``. Inside a section both sweeps work in split form: ``J_k = Phi_k J_0 +
 Lam_k`` (``Phi_k`` the 6 x 6 transport of the section's first node Jacobian, ``Lam_k`` the section's
 own steps on its local columns) and ``d Lambda^s_k = d Lambda^s_N + S_k J_0 + sigma_k`` (the node
-loads inside the section), so that a step's ``(T_k G_k)^T d mu_k`` is a factor (nl x 6) on ``J_0``,
-one on ``d Lambda^s_N`` and a local block: the factors are summed over the section's steps and
-applied to the nq columns once per section (:func:`_section_wrench_tangents`). The second derivative of the Zanna-Magnus increment
+loads inside the section), so that a step's ``(T_k G_k)^T d mu_k`` and ``G_k^T (d(T^T mu_k)/dOm) G_k``
+are ``G_k^T`` times one 6-row factor on the local columns and ``J_0`` together, plus a factor (nl x 6)
+on ``d Lambda^s_N``: the factors on ``J_0`` and ``d Lambda^s_N`` are summed over the section's steps
+and applied to the nq columns once per section (:func:`_section_wrench_tangents`). The second derivative of the Zanna-Magnus increment
 ``Om = (h/2)(xa + xb) + (sqrt3 h^2/12) ad_xa xb`` (h and the Gauss points move with D) is local
 to the step: its (D, D), (D, block) and (block, block) entries are written out in
 :func:`_increment_hessian`. Every formula is the derivative of the discrete model, exact to
@@ -68,6 +69,7 @@ from .layout import (
     IP_OFF,
     IP_SB0,
     MAX_TUBES,
+    VECTOR_WIDTH,
     length_rate,
     padded_width,
     point_rate,
@@ -86,19 +88,22 @@ NL_PAD = vector_padded(NL_MAX)  # the workspaces' width for them
 RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
 N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
 V_ROWS = 28  # rows of the small vector scratch ``v``
-# the flat scratch ``wacc`` of the backward sweep: four (6, NL_PAD) blocks, the transposes of a
-# section's summed factors on J_0 and on dLs_N (W_J, W_L) and of a step's factors A and B
-FW_J, FW_L, FW_A, FW_B = 0, 6 * NL_PAD, 12 * NL_PAD, 18 * NL_PAD
+# the flat scratch ``wacc`` of the backward sweep: the transpose of a section's summed factor on dLs_N
+# (W_L, 6 rows NL_PAD apart)
+FW_L = 0
+# the width of the backward sweep's local sums: a section's local columns (padded), then the six of
+# its factor W_J on J_0 and two zero columns (a whole number of vectors)
+HW_WIDTH = NL_PAD + VECTOR_WIDTH
 
 
 def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
     """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
     n_steps = n_frames - n_tubes
-    return (np.zeros((n_frames, 6, nq)), np.zeros((2, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
+    return (np.zeros((n_frames, 6, nq)), np.zeros((3, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
             np.zeros(G_SIZE), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
-            np.zeros((3, NL_MAX, NL_PAD)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
+            np.zeros((3, NL_MAX, HW_WIDTH)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
             np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
-            np.zeros(4 * 6 * NL_PAD), np.zeros((6, 6 + NL_PAD)), np.zeros((n_steps, DR_WIDTH)))
+            np.zeros(6 * NL_PAD), np.zeros((6, 6 + NL_PAD)), np.zeros((n_steps, DR_WIDTH)))
 
 
 @njit(inline="always")
@@ -107,7 +112,7 @@ def _glob(l, off, n):
     return l if l < n else off + l - n
 
 
-@njit
+@njit(inline="always")
 def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
     """``G = dOm/dq`` of one Zanna-Magnus step of exterior section s (backbone p) on its local
     columns (module docstring); ``fa``/``fb`` are the Gauss points' fractions of the section."""
@@ -144,13 +149,14 @@ def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
 
 
 @njit
-def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis, lams):
+def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, steps, v, YZ, phis, lams):
     """The grid recursion of exterior section s in the split form ``J_k = Phi_k J_0 + Lam_k``
     (docs/model.md §4.3): ``Phi_{k+1} = Ad_k Phi_k`` (6 x 6, ``Phi_0 = I``) carries the section's
     first node Jacobian ``J_0 = Jn[f0]``, ``Lam_{k+1} = Ad_k (Lam_k + T_k G_k)`` (``Lam_0 = 0``) the
     section's own steps on its local columns, ``Ad_k = Ad_{exp(-Om_k)}``. Stores them per node in
-    ``phis``/``lams``, each step's ``G_k`` and ``T(Om_k) G_k`` (local columns) in ``Gs``/``TGs``, and
-    the full Jacobian of the section's last node in ``Jn[f0 + N]``."""
+    ``phis``/``lams``, and per step (``steps[0..2]``) ``G_k``, ``T(Om_k) G_k`` (local columns) and the
+    first three columns ``[T_w; T_vw]`` of ``T(Om_k)``; the full Jacobian of the section's last node
+    goes to ``Jn[f0 + N]``."""
     n = ip[IP_NT]
     p = s - n
     off = ip[IP_OFF + ip[IP_SB0 + s]]
@@ -172,12 +178,11 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, Gs, TGs, v, YZ, phis
             L0[r, l] = 0.0
     for k in range(N):
         row = traj[s0 + k]
-        G = Gs[s0 + k]
-        TG = TGs[s0 + k]
+        G = steps[0, s0 + k]
         _step_operator(row, h, fp, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, G, v)
         om = row[TR_OM:TR_OM + 6]
         a1, a2, a3, a4 = tangent_coefficients(om[0] * om[0] + om[1] * om[1] + om[2] * om[2])
-        _tangent_apply(om, a1, a2, a3, a4, G, lams[f0 + k], TG, Y, YZ[2], Z, nlp)
+        _tangent_apply(om, a1, a2, a3, a4, G, lams[f0 + k], steps[1, s0 + k], Y, steps[2, s0 + k], Z, nlp)
         Rs = row[TR_R:TR_R + 9]
         pp = row[TR_P:TR_P + 3]
         _ad_inverse_exp_rows(Rs, pp, phis[f0 + k], phis[f0 + k + 1], 6)
@@ -380,7 +385,7 @@ def _skew_column(y, o, s):
     return y[o + 1], -y[o], 0.0
 
 
-@njit
+@njit(inline="always")
 def _tangent_transpose_derivative(om, mu, Dm, v):
     """``Dm = d(T(om)^T mu)/d om`` (6 x 6) at fixed mu, from the Horner form
     ``T^T mu = mu + A y1``, ``y1 = a1 mu + A y2``, ``y2 = a2 mu + A y3``, ``y3 = a3 mu + A y4``,
@@ -433,7 +438,7 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
             Dm[r, s] += 2.0 * z[r] * om[s]
 
 
-@njit
+@njit(inline="always")
 def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
     """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
 
@@ -541,75 +546,116 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
 
 
 @njit(inline="always")
-def _step_wrench_rows(TG, mu, g, nl, w):
-    """The rows of a step's term ``(T G)^T dmu``, ``dmu = C(mu) J + Ad_g^T dLs``, as two (nl x 6)
-    factors: ``A = (T G)^T C(mu)`` (``C(mu) x = ad_x^T mu``) acting on the node Jacobian, and
-    ``B = (T G)^T Ad_g^T`` acting on the spatial wrench's derivative ``dLs``. Both are stored
-    transposed in the flat scratch ``w`` (:data:`FW_A`, :data:`FW_B`: six rows NL_PAD apart, so
-    that the loop over the columns l runs as a vector loop), and ``B`` is added to the section's
-    sum ``W_L^T`` (:data:`FW_L`)."""
-    w0, w1, w2, u0, u1, u2 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
+def _step_wrench_rows(TG, g, nl, w):
+    """Add a step's factor on the spatial wrench's derivative, ``B = (T G)^T Ad_g^T`` (nl x 6), to the
+    section's sum ``W_L^T`` (stored transposed in the flat scratch ``w`` at :data:`FW_L`: six rows
+    NL_PAD apart, so that the loop over the columns l runs as a vector loop)."""
     r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
     g00, g01, g02 = g[0, 0], g[0, 1], g[0, 2]
     g10, g11, g12 = g[1, 0], g[1, 1], g[1, 2]
     g20, g21, g22 = g[2, 0], g[2, 1], g[2, 2]
     for l in range(nl):
         t0, t1, t2, t3, t4, t5 = TG[0, l], TG[1, l], TG[2, l], TG[3, l], TG[4, l], TG[5, l]
-        # C^T t = [t_w x mu_w + t_v x mu_v; t_w x mu_v]
-        w[FW_A + l] = t1 * w2 - t2 * w1 + t4 * u2 - t5 * u1
-        w[FW_A + NL_PAD + l] = t2 * w0 - t0 * w2 + t5 * u0 - t3 * u2
-        w[FW_A + 2 * NL_PAD + l] = t0 * w1 - t1 * w0 + t3 * u1 - t4 * u0
-        w[FW_A + 3 * NL_PAD + l] = t1 * u2 - t2 * u1
-        w[FW_A + 4 * NL_PAD + l] = t2 * u0 - t0 * u2
-        w[FW_A + 5 * NL_PAD + l] = t0 * u1 - t1 * u0
         # (Ad_g^T)^T t = [R t_w; r x (R t_w) + R t_v]
         a0 = g00 * t0 + g01 * t1 + g02 * t2
         a1 = g10 * t0 + g11 * t1 + g12 * t2
         a2 = g20 * t0 + g21 * t1 + g22 * t2
-        b3 = r1 * a2 - r2 * a1 + g00 * t3 + g01 * t4 + g02 * t5
-        b4 = r2 * a0 - r0 * a2 + g10 * t3 + g11 * t4 + g12 * t5
-        b5 = r0 * a1 - r1 * a0 + g20 * t3 + g21 * t4 + g22 * t5
-        w[FW_B + l] = a0
-        w[FW_B + NL_PAD + l] = a1
-        w[FW_B + 2 * NL_PAD + l] = a2
-        w[FW_B + 3 * NL_PAD + l] = b3
-        w[FW_B + 4 * NL_PAD + l] = b4
-        w[FW_B + 5 * NL_PAD + l] = b5
         w[FW_L + l] += a0
         w[FW_L + NL_PAD + l] += a1
         w[FW_L + 2 * NL_PAD + l] += a2
-        w[FW_L + 3 * NL_PAD + l] += b3
-        w[FW_L + 4 * NL_PAD + l] += b4
-        w[FW_L + 5 * NL_PAD + l] += b5
+        w[FW_L + 3 * NL_PAD + l] += r1 * a2 - r2 * a1 + g00 * t3 + g01 * t4 + g02 * t5
+        w[FW_L + 4 * NL_PAD + l] += r2 * a0 - r0 * a2 + g10 * t3 + g11 * t4 + g12 * t5
+        w[FW_L + 5 * NL_PAD + l] += r0 * a1 - r1 * a0 + g20 * t3 + g21 * t4 + g22 * t5
 
 
 @njit(inline="always")
-def _accumulate_factor(w, X, Phi, Lam, H, nl, nc):
-    """``W_J += X Phi`` (nl x 6, stored transposed at :data:`FW_J` of ``w``) and
-    ``H[:, :nc] += X Lam`` (local columns): the factor stored transposed at ``X`` in ``w``
-    (:func:`_step_wrench_rows`) applied to ``Phi J_0 + Lam``."""
-    for c in range(6):  # W_J^T = Phi^T X^T + W_J^T, row by row
-        p0, p1, p2, p3, p4, p5 = Phi[0, c], Phi[1, c], Phi[2, c], Phi[3, c], Phi[4, c], Phi[5, c]
-        oc = FW_J + c * NL_PAD
-        for l in range(nl):
-            w[oc + l] += (p0 * w[X + l] + p1 * w[X + NL_PAD + l] + p2 * w[X + 2 * NL_PAD + l]
-                          + p3 * w[X + 3 * NL_PAD + l] + p4 * w[X + 4 * NL_PAD + l] + p5 * w[X + 5 * NL_PAD + l])
-    for l in range(nl):
-        x0, x1, x2 = w[X + l], w[X + NL_PAD + l], w[X + 2 * NL_PAD + l]
-        x3, x4, x5 = w[X + 3 * NL_PAD + l], w[X + 4 * NL_PAD + l], w[X + 5 * NL_PAD + l]
-        for c in range(nc):
-            H[l, c] += x0 * Lam[0, c] + x1 * Lam[1, c] + x2 * Lam[2, c] + x3 * Lam[3, c] + x4 * Lam[4, c] + x5 * Lam[5, c]
+def _apply_blocks(PQ, lower_q, X, V, o, nc):
+    """``V[:, o + l] += M X[:, l]`` for l < nc, with ``M = [[P, Q], [Q, 0]]`` (``lower_q``) or
+    ``[[P, Q], [0, P]]``, ``P = PQ[:3]``, ``Q = PQ[3:]`` (3 x 3): the forms of ``T^T C(mu)`` and of
+    ``T^T Ad_g^T`` (:func:`_step_wrench_columns`)."""
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = (PQ[0, 0], PQ[0, 1], PQ[0, 2], PQ[1, 0], PQ[1, 1], PQ[1, 2],
+                                                   PQ[2, 0], PQ[2, 1], PQ[2, 2])
+    q00, q01, q02, q10, q11, q12, q20, q21, q22 = (PQ[3, 0], PQ[3, 1], PQ[3, 2], PQ[4, 0], PQ[4, 1], PQ[4, 2],
+                                                   PQ[5, 0], PQ[5, 1], PQ[5, 2])
+    for l in range(nc):
+        x0, x1, x2, x3, x4, x5 = X[0, l], X[1, l], X[2, l], X[3, l], X[4, l], X[5, l]
+        V[0, o + l] += p00 * x0 + p01 * x1 + p02 * x2 + q00 * x3 + q01 * x4 + q02 * x5
+        V[1, o + l] += p10 * x0 + p11 * x1 + p12 * x2 + q10 * x3 + q11 * x4 + q12 * x5
+        V[2, o + l] += p20 * x0 + p21 * x1 + p22 * x2 + q20 * x3 + q21 * x4 + q22 * x5
+        if lower_q:
+            V[3, o + l] += q00 * x0 + q01 * x1 + q02 * x2
+            V[4, o + l] += q10 * x0 + q11 * x1 + q12 * x2
+            V[5, o + l] += q20 * x0 + q21 * x1 + q22 * x2
+        else:
+            V[3, o + l] += p00 * x3 + p01 * x4 + p02 * x5
+            V[4, o + l] += p10 * x3 + p11 * x4 + p12 * x5
+            V[5, o + l] += p20 * x3 + p21 * x4 + p22 * x5
+
+
+@njit(inline="always")
+def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, V, PQ):
+    """The right factor ``V`` (6 x (nlp + 8)) of a step's terms of dQ: the step adds ``G^T V`` to its
+    section's sums (:func:`_section_wrench_tangents`), with
+
+        V[:, :nlp]        = Dm G + T^T C(mu) Lam + T^T Ad_g^T sigma,
+        V[:, nlp:nlp + 6] = T^T C(mu) Phi + T^T Ad_g^T S,
+
+    and zeros in its last two columns. The first are the local columns of ``G^T (d(T^T mu)/dOm) G``
+    and of ``(T G)^T dmu``, ``dmu = C(mu) (Phi J_0 + Lam) + Ad_g^T (dLs_N + S J_0 + sigma)`` (``C(mu) x
+    = ad_x^T mu``; S and sigma, the node loads inside the section, with gravity only, in ``SG``); the
+    second the step's part of the section's factor W_J on J_0. With ``T = [[T_w, 0], [T_vw, T_w]]``
+    (``Tm``: its first three columns), ``C(mu) = [[mu_w^, mu_v^], [mu_v^, 0]]`` and ``Ad_g^T = [[R^T,
+    -R^T r^], [0, R^T]]``, the 6 x 6 products are formed once per step as 3 x 3 blocks in ``PQ``
+    ((12, 3) scratch): ``T^T C(mu) = [[P, Q], [Q, 0]]`` with ``P = T_w^T mu_w^ + T_vw^T mu_v^``,
+    ``Q = T_w^T mu_v^``, and ``T^T Ad_g^T = [[P', Q'], [0, P']]`` with ``P' = T_w^T R^T``,
+    ``Q' = T_vw^T R^T - P' r^``."""
+    for c in range(3):
+        w0, w1, w2 = _skew_column(mu, 0, c)  # mu_w x e_c
+        u0, u1, u2 = _skew_column(mu, 3, c)  # mu_v x e_c
+        for r in range(3):
+            tw = Tm[0, r] * u0 + Tm[1, r] * u1 + Tm[2, r] * u2
+            PQ[r, c] = Tm[0, r] * w0 + Tm[1, r] * w1 + Tm[2, r] * w2 + Tm[3, r] * u0 + Tm[4, r] * u1 + Tm[5, r] * u2
+            PQ[3 + r, c] = tw
+    # V = Dm G (Dm's (v, v) block is zero), then the products
+    for r in range(3):
+        d0, d1, d2, d3, d4, d5 = Dm[r, 0], Dm[r, 1], Dm[r, 2], Dm[r, 3], Dm[r, 4], Dm[r, 5]
+        for lc in range(nlp):
+            V[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc] + d3 * G[3, lc] + d4 * G[4, lc] + d5 * G[5, lc]
+    for r in range(3, 6):
+        d0, d1, d2 = Dm[r, 0], Dm[r, 1], Dm[r, 2]
+        for lc in range(nlp):
+            V[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc]
+        for c in range(VECTOR_WIDTH):
+            V[r - 3, nlp + c] = 0.0
+            V[r, nlp + c] = 0.0
+    _apply_blocks(PQ, True, Lam, V, 0, nlp)
+    _apply_blocks(PQ, True, Phi, V, nlp, 6)
+    if gravity:
+        Pg = PQ[6:]
+        r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
+        for c in range(3):  # column c of R^T: row c of R
+            e0, e1, e2 = g[c, 0], g[c, 1], g[c, 2]
+            for r in range(3):
+                Pg[r, c] = Tm[0, r] * e0 + Tm[1, r] * e1 + Tm[2, r] * e2
+                Pg[3 + r, c] = Tm[3, r] * e0 + Tm[4, r] * e1 + Tm[5, r] * e2
+        for r in range(3):  # Q' -= P' r^, column c of r^ being r x e_c
+            a0, a1, a2 = Pg[r, 0], Pg[r, 1], Pg[r, 2]
+            Pg[3 + r, 0] -= a1 * r2 - a2 * r1
+            Pg[3 + r, 1] -= a2 * r0 - a0 * r2
+            Pg[3 + r, 2] -= a0 * r1 - a1 * r0
+        _apply_blocks(Pg, False, SG[:, 6:], V, 0, nlp)
+        _apply_blocks(Pg, False, SG, V, nlp, 6)
 
 
 @njit
-def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, w, jac):
+def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, nlp, off, Ls, SG, H, jac):
     """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
     ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
     of the wrench, ``[dr x F; 0]`` with ``dr = R J^v``, and the grid terms on the D columns (those of
     :func:`_node_gravity_tangent`) go to ``S = SG[:, :6]`` (times ``J_0``) and ``sigma = SG[:, 6:]``
-    (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``W_J`` (times ``J_0``; stored
-    transposed at :data:`FW_J` of ``w``) and to
-    ``jac`` (local columns). ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
+    (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``W_J`` (times ``J_0``; the
+    columns ``nlp .. nlp + 5`` of the section's sums ``H``) and to ``jac`` (local columns).
+    ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
     F0, F1, F2 = sw * h * grav[0], sw * h * grav[1], sw * h * grav[2]
     _add_point_wrench(g, F0, F1, F2, Ls)
     for c in range(6 + nl):  # dr x F = -F x (R J^v), J^v = rows 3..5 of Phi (c < 6) or Lam
@@ -623,7 +669,7 @@ def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, w, j
         gd = sw * (grav[0] * d0 + grav[1] * d1 + grav[2] * d2)
         for col in range(n):
             if c < 6:
-                w[FW_J + c * NL_PAD + col] += rate[col] * gd
+                H[col, nlp + c] += rate[col] * gd
             else:
                 jac[col, _glob(c - 6, off, n)] -= rate[col] * gd
     for col in range(n):
@@ -632,7 +678,7 @@ def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, off, Ls, SG, w, j
 
 
 @njit
-def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
+def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps, Ls, dLs, dr, jac, mu_line,
                              grav, v, Hl, phis, lams, wacc, SG):
     """Backward sweep of exterior section s: subtracts from ``jac`` the step terms of dQ (module
     docstring) and carries ``Ls``/``dLs`` (spatial wrench beyond the current node) to node 0, whose
@@ -640,9 +686,12 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, Gs, T
 
     With ``J_k = Phi_k J_0 + Lam_k`` (:func:`_section_frame_tangents`) and, inside the section,
     ``dLs_k = dLs_N + S_k J_0 + sigma_k`` (the node loads beyond node k), each step's term
-    ``(T G)^T dmu_k`` splits into ``(A_k Phi_k + B_k S_k) J_0 + B_k dLs_N`` and a local part
-    ``A_k Lam_k + B_k sigma_k`` (:func:`_step_wrench_rows`): the factors on ``J_0`` and ``dLs_N``
-    are summed over the steps and applied once, so that a step costs O(nl^2) instead of O(nl nq)."""
+    ``(T G)^T dmu_k`` splits into ``G^T T^T [C(mu_k) Phi_k + Ad^T S_k] J_0 + (T G)^T Ad^T dLs_N`` and a
+    local part ``G^T T^T [C(mu_k) Lam_k + Ad^T sigma_k]``, which joins ``G^T (d(T^T mu)/dOm) G``: the
+    step adds ``G^T V_k`` (:func:`_step_wrench_columns`) to the section's sums ``H`` (its local
+    columns, then the factor W_J on J_0) and ``(T G)^T Ad^T`` to the factor W_L on dLs_N
+    (:func:`_step_wrench_rows`); the factors are applied to the nq columns once per section, so that
+    a step costs O(nl^2) instead of O(nl nq)."""
     n = ip[IP_NT]
     p = s - n
     block = ip[IP_SB0 + s]
@@ -656,99 +705,53 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, Gs, T
     h = (xb0 - xa0) / N
     mu = v[0]
     nu = v[1]
-    z = v[2]
-    y = v[3]
     H = Hl[0]
     U = Hl[1]
     Dm = Hl[2]
-    S = SG[:, :6]
-    sigma = SG[:, 6:]
+    PQ = Hl[2, 6:18, :3]
     rate = v[8]  # dh/dD_j of the section's grid
+    gravity = mu_line != 0.0
     for j in range(n):
         rate[j] = length_rate(fp, s, j) / N
     for c in range(6):
         for l in range(nl):
-            wacc[FW_J + c * NL_PAD + l] = 0.0
             wacc[FW_L + c * NL_PAD + l] = 0.0
     for l in range(nl):
-        for c in range(nlp):
+        for c in range(nlp + VECTOR_WIDTH):
             H[l, c] = 0.0
     for r in range(6):
         for c in range(6 + nlp):
             SG[r, c] = 0.0
-    if mu_line != 0.0:
+    if gravity:
         _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
                               Ls, dLs, dr, jac, v)
     for k in range(N - 1, -1, -1):
         row = traj[s0 + k]
         g = frames[f0 + k]
-        G = Gs[s0 + k]
-        TG = TGs[s0 + k]
+        G = steps[0, s0 + k]
+        Tm = steps[2, s0 + k]
         Phi = phis[f0 + k]
         Lam = lams[f0 + k]
         _body_wrench(g, Ls, mu)
-        om = row[TR_OM:TR_OM + 6]
-        a1, a2, a3, a4 = tangent_coefficients(om[0] * om[0] + om[1] * om[1] + om[2] * om[2])
-        for r in range(6):
-            y[r] = a4 * mu[r]
-        for coef in (a3, a2, a1):
-            ad_transpose(om, y, z)
-            for r in range(6):
-                y[r] = coef * mu[r] + z[r]
-        ad_transpose(om, y, z)
-        for r in range(6):
-            nu[r] = mu[r] + z[r]
-        # local Hessian: G^T (d(T^T mu)/dOm) G + d^2(Om . nu)/dq^2
-        fa = (k + GAUSS[0]) / N
-        fb = (k + GAUSS[1]) / N
-        _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, fa, fb, m, H, U, v)
-        _tangent_transpose_derivative(om, mu, Dm, v)
-        for r in range(3):  # DG = Dm G, in U's rows (Dm's (v, v) block is zero)
-            d0, d1, d2, d3, d4, d5 = Dm[r, 0], Dm[r, 1], Dm[r, 2], Dm[r, 3], Dm[r, 4], Dm[r, 5]
-            for lc in range(nlp):
-                U[r, lc] = (d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc] + d3 * G[3, lc] + d4 * G[4, lc]
-                            + d5 * G[5, lc])
-        for r in range(3, 6):
-            d0, d1, d2 = Dm[r, 0], Dm[r, 1], Dm[r, 2]
-            for lc in range(nlp):
-                U[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc]
-        # G^T (Dm G): D rows directly; block row (a, i) of G^T is (h/2)(va_i + vb_i) e_a^T
-        # + c (vb_i (ad_xa e_a)^T - va_i (ad_xb e_a)^T), so three rows per mode serve all i
-        for lr in range(n):
+        m0, m1, m2, m3, m4, m5 = mu[0], mu[1], mu[2], mu[3], mu[4], mu[5]
+        for r in range(3):  # nu = T^T mu = [T_w^T mu_w + T_vw^T mu_v; T_w^T mu_v]
+            nu[r] = (Tm[0, r] * m0 + Tm[1, r] * m1 + Tm[2, r] * m2 + Tm[3, r] * m3 + Tm[4, r] * m4
+                     + Tm[5, r] * m5)
+            nu[3 + r] = Tm[0, r] * m3 + Tm[1, r] * m4 + Tm[2, r] * m5
+        # the step's local Hessian d^2(Om . nu)/dq^2, then G^T V: the rest of its terms
+        _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, H,
+                           U, v)
+        _tangent_transpose_derivative(row[TR_OM:TR_OM + 6], mu, Dm, v)
+        _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, U, PQ)
+        for lr in range(nl):
             g0, g1, g2, g3, g4, g5 = G[0, lr], G[1, lr], G[2, lr], G[3, lr], G[4, lr], G[5, lr]
-            for lc in range(nlp):
+            for lc in range(nlp + VECTOR_WIDTH):
                 H[lr, lc] += (g0 * U[0, lc] + g1 * U[1, lc] + g2 * U[2, lc] + g3 * U[3, lc] + g4 * U[4, lc]
                               + g5 * U[5, lc])
-        xa = row[TR_XA:TR_XA + 6]
-        xb = row[TR_XB:TR_XB + 6]
-        c = C_ZANNA * h * h
-        pa, pb, e = v[5], v[6], v[7]
-        for a in range(3):
-            for r in range(6):
-                e[r] = 0.0
-            e[a] = 1.0
-            ad_into(xa, e, pa)
-            ad_into(xb, e, pb)
-            pa0, pa1, pa2, pa3, pa4, pa5 = pa[0], pa[1], pa[2], pa[3], pa[4], pa[5]
-            pb0, pb1, pb2, pb3, pb4, pb5 = pb[0], pb[1], pb[2], pb[3], pb[4], pb[5]
-            for lc in range(nlp):
-                u0, u1, u2, u3, u4, u5 = U[0, lc], U[1, lc], U[2, lc], U[3, lc], U[4, lc], U[5, lc]
-                U[6, lc] = pa0 * u0 + pa1 * u1 + pa2 * u2 + pa3 * u3 + pa4 * u4 + pa5 * u5
-                U[7, lc] = pb0 * u0 + pb1 * u1 + pb2 * u2 + pb3 * u3 + pb4 * u4 + pb5 * u5
-            for i in range(m):
-                va = row[TR_VA + i]
-                vb = row[TR_VA + TR_MMAX + i]
-                al = 0.5 * h * (va + vb)
-                lr = n + a * m + i
-                for lc in range(nlp):
-                    H[lr, lc] += al * U[a, lc] + c * (vb * U[6, lc] - va * U[7, lc])
-        # (T G)^T dmu, split: A_k on J_k = Phi_k J_0 + Lam_k, B_k on dLs_k = dLs_N + S_k J_0 + sigma_k
-        _step_wrench_rows(TG, mu, g, nl, wacc)
-        _accumulate_factor(wacc, FW_A, Phi, Lam, H, nl, nlp)
-        if mu_line != 0.0:
-            _accumulate_factor(wacc, FW_B, S, sigma, H, nl, nlp)
-            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, off, Ls, SG, wacc,
-                                jac)
+        _step_wrench_rows(steps[1, s0 + k], g, nl, wacc)
+        if gravity:
+            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, nlp, off, Ls, SG,
+                                H, jac)
     # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= W_J J_0 + W_L dLs_N;
     # then dLs_0 = dLs_N + S J_0 + sigma
     for lr in range(nl):
@@ -763,9 +766,11 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, Gs, T
         for j in range(nq):
             acc = 0.0
             for c in range(6):
-                acc += wacc[FW_J + c * NL_PAD + l] * J0[c, j] + wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
+                acc += H[l, nlp + c] * J0[c, j] + wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
             jac[rr, j] -= acc
-    if mu_line != 0.0:
+    if gravity:
+        S = SG[:, :6]
+        sigma = SG[:, 6:]
         for r in range(6):
             for j in range(nq):
                 acc = 0.0
@@ -790,8 +795,6 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     elastic_jacobian(q, ip, fp, variant_energy, jac, w0, w1, rows[RW_DA:RW_DA + MAX_TUBES], G, dKl, gstq, sc[0], sc[1])
     forward_kinematics(q, ip, fp, frames, traj, w0, drec)
     # forward sweep of the node Jacobians: the orifice frame, the sections and their interfaces
-    Gs = steps[0]
-    TGs = steps[1]
     th_row = rows[RW_THETA]
     angle_gradient(q, ip, fp, 0, th_row, w0)
     for r in range(6):
@@ -800,7 +803,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
     f0 = 0
     for p in range(n):
         N = ip[IP_N + n + p]
-        _section_frame_tangents(q, ip, fp, n + p, traj, f0 - p, Jn, f0, Gs, TGs, v, Hl, phis, lams)
+        _section_frame_tangents(q, ip, fp, n + p, traj, f0 - p, Jn, f0, steps, v, Hl, phis, lams)
         if p < n - 1:  # Ad_{g_x(-I)} J + e1 dI/dq
             theta = angle_gradient(q, ip, fp, ip[IP_EXI + p], th_row, w0)
             ct = np.cos(theta)
@@ -849,7 +852,7 @@ def residual_jacobian(q, force, spatial, grav, variant_energy, ip, fp, frames, t
         s0 -= N
         if has_g:
             mu_line += tube_constant(fp, p, FP_MU)
-        _section_wrench_tangents(q, ip, fp, n + p, traj, drec, s0, frames, f0, Jn, Gs, TGs, Ls, dLs, dr, jac, mu_line,
+        _section_wrench_tangents(q, ip, fp, n + p, traj, drec, s0, frames, f0, Jn, steps, Ls, dLs, dr, jac, mu_line,
                                  grav, v, Hl, phis, lams, wacc, SG)
         # Q += (e1 . Lambda) d(angle)/dq at the section's first node: the orifice roll or an interface angle
         e = 0 if p == 0 else ip[IP_EXI + p - 1]
