@@ -421,4 +421,6 @@ def test_long_fmu_run_reports_every_injected_fault_and_resumes_from_the_last_goo
     for name in stopped.signals:
         assert np.array_equal(resumed[name][:51], stopped[name]), name
         if not name.endswith("residual_norm"):  # a misfit near 0 (1e-7 reading_std), not a physical value
-            assert np.abs(resumed[name][51:] - reference[name][51:]).max() < 1e-8, name
+            # the resumed estimator's warm path starts afresh at 0.5 s: both runs are within their
+            # convergence accuracy of the applied force (up to 6-7e-9 N, from opposite sides at 0.97 s)
+            assert np.abs(resumed[name][51:] - reference[name][51:]).max() < 2e-8, name
