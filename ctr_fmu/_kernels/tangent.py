@@ -625,8 +625,8 @@ def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, V, PQ):
         d0, d1, d2 = Dm[r, 0], Dm[r, 1], Dm[r, 2]
         for lc in range(nlp):
             V[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc]
+    for r in range(6):
         for c in range(VECTOR_WIDTH):
-            V[r - 3, nlp + c] = 0.0
             V[r, nlp + c] = 0.0
     _apply_blocks(PQ, True, Lam, V, 0, nlp)
     _apply_blocks(PQ, True, Phi, V, nlp, 6)
