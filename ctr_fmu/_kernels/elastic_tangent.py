@@ -25,9 +25,15 @@ the angle (:func:`~ctr_fmu._kernels.strain.angle_hessian`). The products whose c
 stiffness times the section's constant weight w are summed over the Gauss points as basis products
 and placed once per section; they are also the part of dK that depends on D alone
 (:func:`add_grid_stiffness`, docs/model.md §6.7).
+
+The per-point loops index the scratch rows and the local block through ``unsigned(...)``: numba
+tests a signed index for a negative value (Python's wraparound) at every access, and an offset plus
+a loop variable is not known to be non-negative, so each access paid the test and the loops stayed
+scalar; no index here is negative (docs/benchmarks.md, session 17).
 """
 
 import numpy as np
+from numpy import uint64 as unsigned
 
 from ._jit import njit
 from .layout import (
@@ -69,7 +75,7 @@ G_SIZE = GMASS + MM * (2 * MAX_TUBES - 1)
 @njit(inline="always")
 def _zero(g, o, nl):
     for j in range(nl):
-        g[o + j] = 0.0
+        g[unsigned(o + j)] = 0.0
 
 
 @njit(inline="always")
@@ -83,7 +89,7 @@ def _reaches_d_columns(j, n, nd):
 def _add_rates(g, o, n, cb, ct, cw):
     """The D part of :func:`_add_gradient`: ``g[o + j] += cb dX_b/dD_j + ct dX_t/dD_j + cw 1/2 dh/dD_j``."""
     for j in range(n):
-        g[o + j] += cb * g[GRB + j] + ct * g[GRT + j] + cw * g[GDW + j]
+        g[unsigned(o + j)] += cb * g[unsigned(GRB + j)] + ct * g[unsigned(GRT + j)] + cw * g[unsigned(GDW + j)]
 
 
 @njit(inline="always")
@@ -108,19 +114,19 @@ def _add_gradient(g, o, n, m, width, lt, la, exterior, val, der, tv, td, ta, cb,
     _add_rates(g, o, n, cb, ct, cw)
     if width >= 1:
         for i in range(m):
-            g[o + n + i] += k0 * val[i] + d0 * der[i]
+            g[unsigned(o + n + i)] += k0 * val[i] + d0 * der[i]
     if width == 3:
         for i in range(m):
-            g[o + n + m + i] += k1 * val[i] + d1 * der[i]
-            g[o + n + 2 * m + i] += k2 * val[i] + d2 * der[i]
+            g[unsigned(o + n + m + i)] += k1 * val[i] + d1 * der[i]
+            g[unsigned(o + n + 2 * m + i)] += k2 * val[i] + d2 * der[i]
     if lt >= 0:
         if exterior:
             for i in range(m):
-                g[o + lt + i] += t1 * tv[i] + t2 * td[i] + th * ta[i]
+                g[unsigned(o + lt + i)] += t1 * tv[i] + t2 * td[i] + th * ta[i]
             g[o + la] += th
         else:
             for i in range(m):
-                g[o + lt + i] += t1 * tv[i] + t2 * td[i]
+                g[unsigned(o + lt + i)] += t1 * tv[i] + t2 * td[i]
 
 
 @njit
@@ -277,9 +283,9 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                                   wG * d0, wE * d1, wE * d2, w * nx, w * by, w * bz, wG * d0, 0.0, w * c_th)
                 for j in range(nl):
                     if _reaches_d_columns(j, n, nd):
-                        gsl = g[GSL + j]
-                        dKl[bt, j] += gsl
-                        dKl[t, j] -= gsl
+                        gsl = g[unsigned(GSL + j)]
+                        dKl[unsigned(bt), unsigned(j)] += gsl
+                        dKl[unsigned(t), unsigned(j)] -= gsl
                 # the tube's own rows K[lt + i] += w (tq ta_i + nx tv_i) and the coupling stq += w tq:
                 # w nx's gradient is wG on the backbone's and the tube's torsion blocks (in the Gauss
                 # sums) and its D rates
@@ -296,16 +302,16 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                                   wE * (p2 * d1 - p1 * d2), w * (c_th * t1 + c_xt), tq, 0.0, wE * p2, -wE * p1,
                                   0.0, 0.0, 0.0, 0.0, 0.0, w * c_th)
                     for j in range(nl):
-                        gstq[t, j] += g[GTQ + j]
+                        gstq[unsigned(t), unsigned(j)] += g[unsigned(GTQ + j)]
                     for i in range(m):
                         a_i = ta[i]
                         for j in range(nl):
-                            dKl[lt + i, j] += a_i * g[GTQ + j]
+                            dKl[unsigned(lt + i), unsigned(j)] += a_i * g[unsigned(GTQ + j)]
                 for i in range(m):
                     v_i = tv[i]
                     ev = w * (tq * tv[i] + nx * td[i])
                     for j in range(n):
-                        dKl[lt + i, j] += v_i * g[GNX + j] + ev * g[GRT + j]
+                        dKl[unsigned(lt + i), unsigned(j)] += v_i * g[unsigned(GNX + j)] + ev * g[unsigned(GRT + j)]
                 if variant_energy:  # e_t = 1/2 (GJ u0^2 + EI |u|^2) and w de_t/dX along the tube
                     c_th = EI * (u1 * p2 - u2 * p1) if exterior else 0.0
                     _add_d_gradient(g, GE, n, la, exterior, nx * d0 + by * d1 + bz * d2,
@@ -330,7 +336,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                         rt = g[GRT + j]
                         for i in range(nl):
                             if _reaches_d_columns(i, n, nd):
-                                dKl[j, i] += rt * g[GDT + i]
+                                dKl[unsigned(j), unsigned(i)] += rt * g[unsigned(GDT + i)]
             # the backbone's rows K[ob + a m + i] += w M_a val_i: on the D columns, and for the bending
             # moments on the inner tubes' blocks and angles
             for j in range(n):
@@ -348,7 +354,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                     rb = g[GRB + j]
                     for i in range(nl):
                         if _reaches_d_columns(i, n, nd):
-                            dKl[j, i] += dw * g[GE + i] + rb * g[GDB + i]
+                            dKl[unsigned(j), unsigned(i)] += dw * g[unsigned(GE + i)] + rb * g[unsigned(GDB + i)]
     _place_gauss_sums(dKl, n, n, m, width, fp, bt, n, w, g)  # times w, constant in the section
     # scatter the local block: D rows and columns, the section's blocks, the angle-base columns
     for r in range(nr):
@@ -384,9 +390,9 @@ def _backbone_rows(dKl, r0, n, m, vec, dvec, sv, g, gs, c0, nl):
         v = vec[i]
         e = sv * dvec[i]
         for j in range(n):
-            dKl[r, j] += v * g[gs + j] + e * g[GRB + j]
+            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)] + e * g[unsigned(GRB + j)]
         for j in range(c0, nl):
-            dKl[r, j] += v * g[gs + j]
+            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)]
 
 
 @njit(inline="always")
@@ -412,7 +418,7 @@ def _add_products(g, o, m, w, a, b):
     for i in range(m):
         ai = w * a[i]
         for j in range(m):
-            g[o + i * M_MAX + j] += ai * b[j]
+            g[unsigned(o + i * M_MAX + j)] += ai * b[j]
 
 
 @njit(inline="always")
