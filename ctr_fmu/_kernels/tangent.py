@@ -68,6 +68,7 @@ from .layout import (
     IP_NT,
     IP_OFF,
     IP_SB0,
+    M_MAX,
     MAX_TUBES,
     VECTOR_WIDTH,
     length_rate,
@@ -439,8 +440,9 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
 
 @njit(inline="always")
-def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
-    """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring).
+def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v):
+    """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring), but for
+    its block-block entries, which go to the section's sums ``BB`` (:func:`_add_block_pairs`).
 
     With ``ua_l``/``ub_l`` the derivatives of the Gauss-point strains xa, xb (angular only),
     ``P_l = (ua_l + ub_l) . nu_w``, ``S_l = ub_l . ra - ua_l . rb`` (``ra = ad_xa^T nu``), ``c = sqrt3 h^2/12``:
@@ -451,9 +453,12 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
 
     where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D), the basis'
     derivatives and the strains' second derivatives read from the step's second record ``drow``
-    (``forward_kinematics`` with a ``rec``). ``U`` is an (8, NL_PAD) scratch.
+    (``forward_kinematics`` with a ``rec``). For the block column (a, i), ``ua = va_i e_a`` and
+    ``ub = vb_i e_a`` (the basis' values at the Gauss points), so only the D columns' ``ua``/``ub``
+    are kept, in the rows 0..5 of ``U`` (an (8, NL_PAD) scratch; rows 6, 7: their P and S). The
+    block-block entries are the cross term alone, ``c (va_i vb_j - va_j vb_i) (e_a x e_b) . nu_w``, and
+    ``BB[i, c M + j]`` (M = M_MAX) sums ``nu_c va_i vb_j`` over the section's steps.
     """
-    nl = n + 3 * m
     xa = row[TR_XA:TR_XA + 6]
     xb = row[TR_XB:TR_XB + 6]
     c = C_ZANNA * h * h
@@ -473,44 +478,20 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
         ca[j] = point_rate(fp, s, fa, p, j)
         cb[j] = point_rate(fp, s, fb, p, j)
         dh[j] = length_rate(fp, s, j) / N
-    for l in range(nl):
-        for r in range(8):
-            U[r, l] = 0.0
+    n0, n1, n2 = nu[0], nu[1], nu[2]
+    ra0, ra1, ra2, rb0, rb1, rb2 = ra[0], ra[1], ra[2], rb[0], rb[1], rb[2]
     for j in range(n):
         for a in range(3):
             U[a, j] = row[TR_DXA + a] * ca[j]
             U[3 + a, j] = row[TR_DXB + a] * cb[j]
-    for a in range(3):
-        for i in range(m):
-            U[a, n + a * m + i] = row[TR_VA + i]
-            U[3 + a, n + a * m + i] = row[TR_VA + TR_MMAX + i]
-    n0, n1, n2 = nu[0], nu[1], nu[2]
-    ra0, ra1, ra2, rb0, rb1, rb2 = ra[0], ra[1], ra[2], rb[0], rb[1], rb[2]
-    for l in range(nl):
-        U[6, l] = (U[0, l] + U[3, l]) * n0 + (U[1, l] + U[4, l]) * n1 + (U[2, l] + U[5, l]) * n2
-        U[7, l] = (U[3, l] * ra0 - U[0, l] * rb0) + (U[4, l] * ra1 - U[1, l] * rb1) + (U[5, l] * ra2 - U[2, l] * rb2)
-    # block-block: only the cross term, c W_ij (e_a x e_b) . nu_w, W = va vb^T - vb va^T, zero for a == b:
-    # the pairs (a, b) = (0, 1), (1, 2), (2, 0) take nu_2, nu_0, nu_1, and (b, a) the opposite sign
+        U[6, j] = (U[0, j] + U[3, j]) * n0 + (U[1, j] + U[4, j]) * n1 + (U[2, j] + U[5, j]) * n2
+        U[7, j] = (U[3, j] * ra0 - U[0, j] * rb0) + (U[4, j] * ra1 - U[1, j] * rb1) + (U[5, j] * ra2 - U[2, j] * rb2)
     for i in range(m):
         va_i = row[TR_VA + i]
-        vb_i = row[TR_VA + TR_MMAX + i]
-        r0 = n + i
-        r1 = r0 + m
-        r2 = r1 + m
-        for jj in range(m):
-            W = c * (va_i * row[TR_VA + TR_MMAX + jj] - row[TR_VA + jj] * vb_i)
-            j0 = n + jj
-            j1 = j0 + m
-            j2 = j1 + m
-            v2 = W * n2
-            v0 = W * n0
-            v1 = W * n1
-            H[r0, j1] += v2
-            H[r1, j0] -= v2
-            H[r1, j2] += v0
-            H[r2, j1] -= v0
-            H[r2, j0] += v1
-            H[r0, j2] -= v1
+        for cc in range(3):
+            x = nu[cc] * va_i
+            for jj in range(m):
+                BB[i, cc * M_MAX + jj] += x * row[TR_VA + TR_MMAX + jj]
     # (D, D) entries
     for j in range(n):
         for l in range(j, n):
@@ -525,8 +506,8 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
             H[j, l] += val
             if l != j:
                 H[l, j] += val
-    # (D, block) entries: for the column (a, i), U's rows are va_i e_a and vb_i e_a, so the entry is
-    # al va_i + be vb_i + ga phi_i'(Xa) + de phi_i'(Xb), with four coefficients per D column and mode
+    # (D, block) entries: for the column (a, i) the entry is al va_i + be vb_i + ga phi_i'(Xa) +
+    # de phi_i'(Xb), with four coefficients per D column and mode
     for j in range(n):
         for a in range(3):
             b1 = (a + 1) % 3
@@ -540,9 +521,35 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, v):
             de = cb[j] * (0.5 * h * nu[a] + c * ra[a])
             for i in range(m):
                 l = n + a * m + i
-                val = al * U[a, l] + be * U[3 + a, l] + ga * drow[DR_DA + i] + de * drow[DR_DA + TR_MMAX + i]
+                val = (al * row[TR_VA + i] + be * row[TR_VA + TR_MMAX + i] + ga * drow[DR_DA + i]
+                       + de * drow[DR_DA + TR_MMAX + i])
                 H[j, l] += val
                 H[l, j] += val
+
+
+@njit(inline="always")
+def _add_block_pairs(BB, c, n, m, H):
+    """Add to ``H`` the block-block entries of the section's increment Hessians
+    (:func:`_increment_hessian`): with ``S_c = c (BB_c - BB_c^T)`` (``BB_c[i, j] = BB[i, c M_MAX + j]``,
+    c the constant ``sqrt3 h^2/12``), the mode pairs (a, b) = (0, 1), (1, 2), (2, 0) take ``S_2``,
+    ``S_0``, ``S_1`` and (b, a) the opposite sign, ``(e_a x e_b) . nu_w`` summed over the steps."""
+    for i in range(m):
+        r0 = n + i
+        r1 = r0 + m
+        r2 = r1 + m
+        for jj in range(m):
+            s0 = c * (BB[i, jj] - BB[jj, i])
+            s1 = c * (BB[i, M_MAX + jj] - BB[jj, M_MAX + i])
+            s2 = c * (BB[i, 2 * M_MAX + jj] - BB[jj, 2 * M_MAX + i])
+            j0 = n + jj
+            j1 = j0 + m
+            j2 = j1 + m
+            H[r0, j1] += s2
+            H[r1, j0] -= s2
+            H[r1, j2] += s0
+            H[r2, j1] -= s0
+            H[r2, j0] += s1
+            H[r0, j2] -= s1
 
 
 @njit(inline="always")
@@ -707,6 +714,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     nu = v[1]
     H = Hl[0]
     U = Hl[1]
+    BB = Hl[1, 8:8 + M_MAX, :3 * M_MAX]  # the block-block sums of the increment Hessians
     Dm = Hl[2]
     PQ = Hl[2, 6:18, :3]
     rate = v[8]  # dh/dD_j of the section's grid
@@ -722,6 +730,9 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     for r in range(6):
         for c in range(6 + nlp):
             SG[r, c] = 0.0
+    for i in range(M_MAX):
+        for c in range(3 * M_MAX):
+            BB[i, c] = 0.0
     if gravity:
         _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
                               Ls, dLs, dr, jac, v)
@@ -740,7 +751,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
             nu[3 + r] = Tm[0, r] * m3 + Tm[1, r] * m4 + Tm[2, r] * m5
         # the step's local Hessian d^2(Om . nu)/dq^2, then G^T V: the rest of its terms
         _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, H,
-                           U, v)
+                           U, BB, v)
         _tangent_transpose_derivative(row[TR_OM:TR_OM + 6], mu, Dm, v)
         _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, U, PQ)
         for lr in range(nl):
@@ -752,6 +763,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
         if gravity:
             _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, nlp, off, Ls, SG,
                                 H, jac)
+    _add_block_pairs(BB, C_ZANNA * h * h, n, m, H)
     # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= W_J J_0 + W_L dLs_N;
     # then dLs_0 = dLs_N + S J_0 + sigma
     for lr in range(nl):
