@@ -1,7 +1,7 @@
 """A change's speed against an earlier commit, in one process (docs/benchmarks.md, session 13).
 
     OMP_NUM_THREADS=1 python benchmarks/ab_compare.py <revision> [residual|jacobian|warm_forward|tracker ...]
-        [--order 3] [--rounds 31] [--calls 200]
+        [--order 3] [--rounds 31] [--calls 200] [--realign]
 
 The package as it was at ``revision`` (``git archive``) is unpacked under another name
 (``ctr_fmu_base``) into a temporary folder (its numba cache beside its sources there) and imported
@@ -19,6 +19,12 @@ called directly), ``warm_forward`` ``forward`` after a 1 mm step of D1 from the 
 (its Jacobian carried), ``tracker`` an ``EstimatorTracker("lm", "spatial")`` along 100 steps of the
 trajectory (from a cold estimate at its start, made once). The base's kernels compile on the first
 run (one to four minutes).
+
+``--realign`` (the kernels only) gives each round fresh copies of the kernels' arrays, each at a
+random offset (a multiple of 8 bytes) in a buffer of its own. A build's speed depends by a few per
+cent on where its arrays fall relative to cache lines and pages, and that placement is fixed for a
+process: two identical copies of the Jacobian kernel differed by 2 % in one process and by up to 8 %
+in single rounds (docs/benchmarks.md, session 17). Realigned rounds sample the placements instead.
 """
 
 from __future__ import annotations
@@ -50,8 +56,23 @@ def export_package(revision: str, folder: Path, name: str = BASE_NAME) -> Path:
     return target
 
 
-def _work(pkg, kind: str, order: int):
-    """A zero-argument callable doing ``kind`` with the package ``pkg`` (module docstring)."""
+def _placed_copy(x, rng):
+    """A copy of ``x``; with a generator ``rng``, at a random offset (a multiple of 8 bytes, up to
+    504) in a buffer of its own, which the returned view keeps alive."""
+    import numpy as np
+
+    if rng is None:
+        return x.copy()
+    k = int(rng.integers(0, 64))
+    buffer = np.zeros(x.size + 64, dtype=x.dtype)
+    y = buffer[k:k + x.size].reshape(x.shape)
+    y[...] = x
+    return y
+
+
+def _work(pkg, kind: str, order: int, rng=None):
+    """A zero-argument callable doing ``kind`` with the package ``pkg`` (module docstring); ``rng``
+    places the kernels' arrays (:func:`_placed_copy`)."""
     from importlib import import_module
 
     from ctr_fmu.model.shipped import shipped_models
@@ -65,7 +86,7 @@ def _work(pkg, kind: str, order: int):
     start = pkg.forward(robot, START_Q_B, START_FORCE_N, frame="spatial")
     q = start.q
     a = model.arrays
-    R, frames, traj, ws = (b.copy() for b in model.buffers)
+    R, frames, traj, ws = (_placed_copy(b, rng) for b in model.buffers)
     F = START_FORCE_N.copy()
     if kind == "residual":
         evaluate = sub("_kernels.residual").evaluate
@@ -75,8 +96,8 @@ def _work(pkg, kind: str, order: int):
         return lambda: pkg.forward(robot, moved, F, frame="spatial", guess=start)
     if kind == "jacobian":
         kernel = sub("_kernels.tangent").residual_jacobian
-        jws = tuple(w.copy() for w in model._jac_ws)
-        jac = model._jac.copy()
+        jws = tuple(_placed_copy(w, rng) for w in model._jac_ws)
+        jac = _placed_copy(model._jac, rng)
         return lambda: kernel(q, F, True, model.gravity, True, a.ip, a.fp, frames, traj, jac, *jws)
     path = sub("validation.realtime").tracker_trajectory(robot, 100)  # each build's own robot and states
     est = sub("estimation")
@@ -90,14 +111,25 @@ def _work(pkg, kind: str, order: int):
     return track
 
 
-def compare(base, new, kind: str, order: int, rounds: int, calls: int) -> dict:
+def compare(base, new, kind: str, order: int, rounds: int, calls: int, realign: bool = False) -> dict:
     """The base's and the new build's work alternated (:func:`ctr_fmu.validation.bench.alternated_times`):
-    their median times and the median of the per-round ratios ``new / base``."""
+    their median times and the median of the per-round ratios ``new / base``; with ``realign`` (the
+    kernels), each round with its own placement of the arrays (module docstring)."""
+    import numpy as np
+
     from ctr_fmu.validation.bench import alternated_times
 
-    base_work, new_work = _work(base, kind, order), _work(new, kind, order)
-    t_new, t_base, ratio = alternated_times(new_work, base_work, 1 if kind == "tracker" else calls, rounds)
-    return {"work": kind, "base_s": t_base, "new_s": t_new, "ratio": ratio}
+    calls = 1 if kind == "tracker" else calls
+    if not (realign and kind in ("residual", "jacobian")):
+        base_work, new_work = _work(base, kind, order), _work(new, kind, order)
+        t_new, t_base, ratio = alternated_times(new_work, base_work, calls, rounds)
+        return {"work": kind, "base_s": t_base, "new_s": t_new, "ratio": ratio}
+    rng = np.random.default_rng(0)
+    runs = [alternated_times(_work(new, kind, order, rng), _work(base, kind, order, rng), calls, 1)
+            for _ in range(rounds)]
+    t_new, t_base, ratios = (np.array(column) for column in zip(*runs))
+    return {"work": kind, "base_s": float(np.median(t_base)), "new_s": float(np.median(t_new)),
+            "ratio": float(np.median(ratios))}
 
 
 def main(argv=None) -> int:
@@ -107,6 +139,8 @@ def main(argv=None) -> int:
     parser.add_argument("--order", type=int, default=3, help="basis order (default 3)")
     parser.add_argument("--rounds", type=int, default=31, help="rounds (default 31)")
     parser.add_argument("--calls", type=int, default=200, help="calls per timing of a kernel (default 200)")
+    parser.add_argument("--realign", action="store_true",
+                        help="the kernels: fresh arrays at random offsets in every round (module docstring)")
     args = parser.parse_args(argv)
     folder = Path(tempfile.mkdtemp(prefix="ctr-fmu-ab-"))
     export_package(args.revision, folder)
@@ -121,7 +155,7 @@ def main(argv=None) -> int:
 
     print(f"{args.revision} (base) against the working tree, basis order {args.order}, {args.rounds} rounds")
     for kind in args.work:
-        r = compare(base, new, kind, args.order, args.rounds, args.calls)
+        r = compare(base, new, kind, args.order, args.rounds, args.calls, args.realign)
         print(f"  {kind:9s} base {1e6 * r['base_s']:9.1f} us  new {1e6 * r['new_s']:9.1f} us  new/base {r['ratio']:.3f}")
     return 0
 

@@ -42,3 +42,17 @@ def test_the_base_revision_imports_as_a_separate_package(tmp_path):
         sys.path.remove(str(tmp_path))
         for name in [m for m in sys.modules if m == ab.BASE_NAME or m.startswith(ab.BASE_NAME + ".")]:
             del sys.modules[name]
+
+
+def test_a_placed_copy_holds_the_values_in_memory_of_its_own():
+    import numpy as np
+
+    ab = _script()
+    rng = np.random.default_rng(1)
+    x = np.arange(12.0).reshape(3, 4)
+    copies = [ab._placed_copy(x, rng) for _ in range(8)]
+    for y in copies:
+        assert np.array_equal(y, x) and y.shape == x.shape and y.flags.c_contiguous
+        assert not np.shares_memory(y, x)
+    assert len({y.ctypes.data % 512 for y in copies}) > 1  # the offsets differ
+    assert np.array_equal(ab._placed_copy(x, None), x)
