@@ -457,7 +457,7 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v)
     ``ub = vb_i e_a`` (the basis' values at the Gauss points), so only the D columns' ``ua``/``ub``
     are kept, in the rows 0..5 of ``U`` (an (8, NL_PAD) scratch; rows 6, 7: their P and S). The
     block-block entries are the cross term alone, ``c (va_i vb_j - va_j vb_i) (e_a x e_b) . nu_w``, and
-    ``BB[i, c M + j]`` (M = M_MAX) sums ``nu_c va_i vb_j`` over the section's steps.
+    ``BB[i, k M + j]`` (M = M_MAX, k = 0..2) sums ``nu_k va_i vb_j`` over the section's steps.
     """
     xa = row[TR_XA:TR_XA + 6]
     xb = row[TR_XB:TR_XB + 6]
@@ -530,9 +530,9 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v)
 @njit(inline="always")
 def _add_block_pairs(BB, c, n, m, H):
     """Add to ``H`` the block-block entries of the section's increment Hessians
-    (:func:`_increment_hessian`): with ``S_c = c (BB_c - BB_c^T)`` (``BB_c[i, j] = BB[i, c M_MAX + j]``,
-    c the constant ``sqrt3 h^2/12``), the mode pairs (a, b) = (0, 1), (1, 2), (2, 0) take ``S_2``,
-    ``S_0``, ``S_1`` and (b, a) the opposite sign, ``(e_a x e_b) . nu_w`` summed over the steps."""
+    (:func:`_increment_hessian`): with ``S_k = c (BB_k - BB_k^T)`` (``BB_k[i, j] = BB[i, k M_MAX + j]``,
+    c the section's constant ``sqrt3 h^2/12``), the mode pairs (a, b) = (0, 1), (1, 2), (2, 0) take
+    ``S_2``, ``S_0``, ``S_1`` and (b, a) the opposite sign: ``(e_a x e_b) . nu_w`` summed over the steps."""
     for i in range(m):
         r0 = n + i
         r1 = r0 + m
