@@ -29,6 +29,15 @@ analytic Jacobian's and of the residual's time (docs/benchmarks.md, session 11).
 allocates says so, ``@njit(allocates=True)``; numba refuses to compile an allocation in the others.
 None of the others may call one that allocates: once that one is compiled, numba accepts the call,
 and the array it returns is never freed (tests/test_kernel_compilation.py holds both).
+
+Every kernel compiles with LLVM's ``contract`` flag (:data:`FLOAT_FLAGS`, numba's ``fastmath``
+option with that flag alone): a product added to a sum may become one fused multiply-add, rounded
+once instead of twice. Nothing is reordered, no operation is assumed finite and no reciprocal is
+approximated, so every result stays exact to round-off; its last bits depend on where LLVM fuses,
+which is the same for a given numba and CPU feature set (a CPU without FMA rounds twice). The
+kernels' inner loops run as many multiplies as adds, and a machine that executes both in one
+instruction ran the residual 5 % and the analytic Jacobian 2-6 % faster (docs/benchmarks.md,
+session 18).
 """
 
 import hashlib
@@ -36,6 +45,7 @@ import os
 from pathlib import Path
 
 STAMP = "kernel-sources.nbstamp"
+FLOAT_FLAGS = {"contract"}  # LLVM may fuse a multiply and an add into one FMA (module docstring)
 IN_TREE_CACHE = __name__.split(".")[0] != "ctr_fmu"  # a renamed copy: its cache stays in its tree
 
 
@@ -109,7 +119,7 @@ else:
     REFCOUNT_OPTION = hasattr(numba.core.cpu.CPUTargetOptions, "_nrt")  # private; without it all kernels count
 
     def njit(fn=None, allocates=False, **kw):
-        opts = dict(cache=True, nogil=True)
+        opts = dict(cache=True, nogil=True, fastmath=FLOAT_FLAGS)
         if not allocates and REFCOUNT_OPTION:
             opts["_nrt"] = False
         opts.update(kw)

@@ -26,6 +26,7 @@ from ..errors import InvalidInputError, check_vector
 from ..model.conventions import check_frame, check_variant
 from ..model.robot import Robot
 from ._jit import njit
+from .buffers import aligned_zeros
 from .elastic import elastic_force
 from .elastic_tangent import add_grid_stiffness
 from .kinematics import forward_kinematics, generalised_force, tip_jacobian, trajectory_width
@@ -39,8 +40,9 @@ WS_ROWS = 24  # work (4), work2 (4), dth, Q, W, tmp (11), th0, stq
 
 
 def residual_workspace(nq: int, dtype=float) -> np.ndarray:
-    """Scratch rows of :func:`evaluate` (and of the tip Jacobian), for ``nq`` coordinates."""
-    return np.zeros((WS_ROWS, max(nq, WORK_WIDTH)), dtype=dtype)
+    """Scratch rows of :func:`evaluate` (and of the tip Jacobian), for ``nq`` coordinates, on a cache
+    line (:mod:`ctr_fmu._kernels.buffers`)."""
+    return aligned_zeros((WS_ROWS, max(nq, WORK_WIDTH)), dtype=dtype)
 
 
 @njit
@@ -142,12 +144,12 @@ class StaticModel:
         nq = self.arrays.nq
         self.n_act = self.arrays.n_act  # q_b = [D1..DN, a1..aN]: the base rows of R come first
         n_frames = self.arrays.n_frames
-        self._R = np.zeros(nq)
-        self._J = np.zeros((6, nq))
-        self._frames = np.zeros((n_frames, 4, 4))
-        self._traj = np.zeros((n_frames - self.arrays.n_tubes, TRAJ_WIDTH))
+        self._R = aligned_zeros(nq)
+        self._J = aligned_zeros((6, nq))
+        self._frames = aligned_zeros((n_frames, 4, 4))
+        self._traj = aligned_zeros((n_frames - self.arrays.n_tubes, TRAJ_WIDTH))
         self._ws = residual_workspace(nq)
-        self._jac = np.zeros((nq, nq))
+        self._jac = aligned_zeros((nq, nq))
         self._jac_ws = jacobian_workspace(nq, n_frames, self.arrays.n_tubes, WORK_WIDTH)
         self.shape_cols = np.arange(self.n_act, nq, dtype=np.int64)
         self.all_cols = np.arange(nq, dtype=np.int64)

@@ -41,6 +41,7 @@ round-off. The angles' second derivatives come from the angle table
 import numpy as np
 
 from ._jit import njit
+from .buffers import aligned_zeros
 from .elastic_tangent import G_SIZE, NL_ELASTIC, elastic_jacobian
 from .kinematics import (
     DR_DA,
@@ -98,13 +99,13 @@ HW_WIDTH = NL_PAD + VECTOR_WIDTH
 
 
 def jacobian_workspace(nq: int, n_frames: int, n_tubes: int, mmax: int):
-    """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates)."""
+    """Preallocated arrays for :func:`residual_jacobian` (a robot of ``n_tubes`` tubes, nq coordinates),
+    each on a cache line (:mod:`ctr_fmu._kernels.buffers`)."""
     n_steps = n_frames - n_tubes
-    return (np.zeros((n_frames, 6, nq)), np.zeros((3, n_steps, 6, NL_PAD)), np.zeros((N_ROWS, nq)),
-            np.zeros(G_SIZE), np.zeros((2, 4, mmax)), np.zeros((V_ROWS, max(6, MAX_TUBES))),
-            np.zeros((3, NL_MAX, HW_WIDTH)), np.zeros((NL_ELASTIC, NL_ELASTIC)), np.zeros((MAX_TUBES, NL_ELASTIC)),
-            np.zeros((2, MAX_TUBES)), np.zeros((n_frames, 6, 6)), np.zeros((n_frames, 6, NL_PAD)),
-            np.zeros(6 * NL_PAD), np.zeros((6, 6 + NL_PAD)), np.zeros((n_steps, DR_WIDTH)))
+    shapes = ((n_frames, 6, nq), (3, n_steps, 6, NL_PAD), (N_ROWS, nq), G_SIZE, (2, 4, mmax), (V_ROWS, max(6, MAX_TUBES)),
+              (3, NL_MAX, HW_WIDTH), (NL_ELASTIC, NL_ELASTIC), (MAX_TUBES, NL_ELASTIC), (2, MAX_TUBES), (n_frames, 6, 6),
+              (n_frames, 6, NL_PAD), 6 * NL_PAD, (6, 6 + NL_PAD), (n_steps, DR_WIDTH))
+    return tuple(aligned_zeros(shape) for shape in shapes)
 
 
 @njit(inline="always")
