@@ -115,6 +115,20 @@ def _glob(l, off, n):
 
 
 @njit(inline="always")
+def _first_node_columns(s, n, nl, nlp):
+    """``(nphi, oj, width)`` of exterior section s: how many columns of ``J_0`` (the section's first
+    node Jacobian) its sweeps carry, where the factor on them starts in the backward sweep's local
+    sums, and the width of those sums' vector loops. The first exterior section starts at the
+    orifice frame, ``J_0 = e1 droll/dq`` (module docstring), whose rows 1..5 are zero: only the first
+    column of ``Phi_k`` and of the factor W_J is needed, and that column takes the first padding
+    column of the local block when there is one. Other sections carry all six."""
+    if s == n:
+        oj = nl if nl < nlp else nlp
+        return 1, oj, padded_width(oj + 1)
+    return 6, nlp, nlp + VECTOR_WIDTH
+
+
+@njit(inline="always")
 def _step_operator(row, h, fp, s, N, n, p, fa, fb, m, G, v):
     """``G = dOm/dq`` of one Zanna-Magnus step of exterior section s (backbone p) on its local
     columns (module docstring); ``fa``/``fb`` are the Gauss points' fractions of the section."""
@@ -156,9 +170,9 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, steps, v, YZ, phis, 
     (docs/model.md §4.3): ``Phi_{k+1} = Ad_k Phi_k`` (6 x 6, ``Phi_0 = I``) carries the section's
     first node Jacobian ``J_0 = Jn[f0]``, ``Lam_{k+1} = Ad_k (Lam_k + T_k G_k)`` (``Lam_0 = 0``) the
     section's own steps on its local columns, ``Ad_k = Ad_{exp(-Om_k)}``. Stores them per node in
-    ``phis``/``lams``, and per step (``steps[0..2]``) ``G_k``, ``T(Om_k) G_k`` (local columns) and the
-    first three columns ``[T_w; T_vw]`` of ``T(Om_k)``; the full Jacobian of the section's last node
-    goes to ``Jn[f0 + N]``."""
+    ``phis``/``lams`` (of ``Phi``, the columns :func:`_first_node_columns` names), and per step
+    (``steps[0..2]``) ``G_k``, ``T(Om_k) G_k`` (local columns) and the first three columns
+    ``[T_w; T_vw]`` of ``T(Om_k)``; the full Jacobian of the section's last node goes to ``Jn[f0 + N]``."""
     n = ip[IP_NT]
     p = s - n
     off = ip[IP_OFF + ip[IP_SB0 + s]]
@@ -166,6 +180,7 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, steps, v, YZ, phis, 
     N = ip[IP_N + s]
     nl = n + 3 * m
     nlp = padded_width(nl)
+    nphi = _first_node_columns(s, n, nl, nlp)[0]
     nq = q.shape[0]
     xa, xb = section_span(q, ip, fp, s)
     h = (xb - xa) / N
@@ -187,7 +202,7 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, steps, v, YZ, phis, 
         _tangent_apply(om, a1, a2, a3, a4, G, lams[f0 + k], steps[1, s0 + k], Y, steps[2, s0 + k], Z, nlp)
         Rs = row[TR_R:TR_R + 9]
         pp = row[TR_P:TR_P + 3]
-        _ad_inverse_exp_rows(Rs, pp, phis[f0 + k], phis[f0 + k + 1], 6)
+        _ad_inverse_exp_rows(Rs, pp, phis[f0 + k], phis[f0 + k + 1], nphi)
         _ad_inverse_exp_rows(Rs, pp, Y, lams[f0 + k + 1], nlp)
     # J_N = Phi_N J_0 + Lam_N
     PN = phis[f0 + N]
@@ -195,11 +210,16 @@ def _section_frame_tangents(q, ip, fp, s, traj, s0, Jn, f0, steps, v, YZ, phis, 
     J0 = Jn[f0]
     JN = Jn[f0 + N]
     for r in range(6):
-        for j in range(nq):
-            acc = 0.0
-            for c in range(6):
-                acc += PN[r, c] * J0[c, j]
-            JN[r, j] = acc
+        if nphi == 1:
+            p0 = PN[r, 0]
+            for j in range(nq):
+                JN[r, j] = p0 * J0[0, j]
+        else:
+            for j in range(nq):
+                acc = 0.0
+                for c in range(6):
+                    acc += PN[r, c] * J0[c, j]
+                JN[r, j] = acc
         for l in range(nl):
             JN[r, _glob(l, off, n)] += LN[r, l]
 
@@ -601,22 +621,23 @@ def _apply_blocks(PQ, lower_q, X, V, o, nc):
 
 
 @njit(inline="always")
-def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, V, PQ):
-    """The right factor ``V`` (6 x (nlp + 8)) of a step's terms of dQ: the step adds ``G^T V`` to its
+def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, nphi, oj, width, V, PQ):
+    """The right factor ``V`` (6 x width) of a step's terms of dQ: the step adds ``G^T V`` to its
     section's sums (:func:`_section_wrench_tangents`), with
 
-        V[:, :nlp]        = Dm G + T^T C(mu) Lam + T^T Ad_g^T sigma,
-        V[:, nlp:nlp + 6] = T^T C(mu) Phi + T^T Ad_g^T S,
+        V[:, :nlp]           = Dm G + T^T C(mu) Lam + T^T Ad_g^T sigma,
+        V[:, oj:oj + nphi]  += T^T C(mu) Phi + T^T Ad_g^T S,
 
-    and zeros in its last two columns. The first are the local columns of ``G^T (d(T^T mu)/dOm) G``
-    and of ``(T G)^T dmu``, ``dmu = C(mu) (Phi J_0 + Lam) + Ad_g^T (dLs_N + S J_0 + sigma)`` (``C(mu) x
-    = ad_x^T mu``; S and sigma, the node loads inside the section, with gravity only, in ``SG``); the
-    second the step's part of the section's factor W_J on J_0. With ``T = [[T_w, 0], [T_vw, T_w]]``
-    (``Tm``: its first three columns), ``C(mu) = [[mu_w^, mu_v^], [mu_v^, 0]]`` and ``Ad_g^T = [[R^T,
-    -R^T r^], [0, R^T]]``, the 6 x 6 products are formed once per step as 3 x 3 blocks in ``PQ``
-    ((12, 3) scratch): ``T^T C(mu) = [[P, Q], [Q, 0]]`` with ``P = T_w^T mu_w^ + T_vw^T mu_v^``,
-    ``Q = T_w^T mu_v^``, and ``T^T Ad_g^T = [[P', Q'], [0, P']]`` with ``P' = T_w^T R^T``,
-    ``Q' = T_vw^T R^T - P' r^``."""
+    and zeros in its other columns (:func:`_first_node_columns`: ``oj = nl`` is the first of the local
+    columns' zero padding, where V's first part is zero, or ``nlp``). The first are the local columns of
+    ``G^T (d(T^T mu)/dOm) G`` and of ``(T G)^T dmu``, ``dmu = C(mu) (Phi J_0 + Lam) + Ad_g^T (dLs_N + S
+    J_0 + sigma)`` (``C(mu) x = ad_x^T mu``; S and sigma, the node loads inside the section, with
+    gravity only, in ``SG``); the second the step's part of the section's factor W_J on J_0. With ``T =
+    [[T_w, 0], [T_vw, T_w]]`` (``Tm``: its first three columns), ``C(mu) = [[mu_w^, mu_v^], [mu_v^,
+    0]]`` and ``Ad_g^T = [[R^T, -R^T r^], [0, R^T]]``, the 6 x 6 products are formed once per step as 3
+    x 3 blocks in ``PQ`` ((12, 3) scratch): ``T^T C(mu) = [[P, Q], [Q, 0]]`` with ``P = T_w^T mu_w^ +
+    T_vw^T mu_v^``, ``Q = T_w^T mu_v^``, and ``T^T Ad_g^T = [[P', Q'], [0, P']]`` with ``P' = T_w^T
+    R^T``, ``Q' = T_vw^T R^T - P' r^``."""
     for c in range(3):
         w0, w1, w2 = _skew_column(mu, 0, c)  # mu_w x e_c
         u0, u1, u2 = _skew_column(mu, 3, c)  # mu_v x e_c
@@ -634,10 +655,10 @@ def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, V, PQ):
         for lc in range(nlp):
             V[r, lc] = d0 * G[0, lc] + d1 * G[1, lc] + d2 * G[2, lc]
     for r in range(6):
-        for c in range(VECTOR_WIDTH):
-            V[r, nlp + c] = 0.0
+        for c in range(nlp, width):
+            V[r, c] = 0.0
     _apply_blocks(PQ, True, Lam, V, 0, nlp)
-    _apply_blocks(PQ, True, Phi, V, nlp, 6)
+    _apply_blocks(PQ, True, Phi, V, oj, nphi)
     if gravity:
         Pg = PQ[6:]
         r0, r1, r2 = g[0, 3], g[1, 3], g[2, 3]
@@ -652,34 +673,36 @@ def _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, V, PQ):
             Pg[3 + r, 1] -= a2 * r0 - a0 * r2
             Pg[3 + r, 2] -= a0 * r1 - a1 * r0
         _apply_blocks(Pg, False, SG[:, 6:], V, 0, nlp)
-        _apply_blocks(Pg, False, SG, V, nlp, 6)
+        _apply_blocks(Pg, False, SG, V, oj, nphi)
 
 
 @njit
-def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, nlp, off, Ls, SG, H, jac):
+def _node_gravity_split(g, Phi, Lam, grav, sw, h, rate, n, nl, nphi, oj, off, Ls, SG, H, jac):
     """The node load ``F = sw h a_g`` of a section's inner node, differentiated in the split form
     ``J = Phi J_0 + Lam`` (:func:`_section_frame_tangents`): ``Ls += [r x F; F]``; the derivative
     of the wrench, ``[dr x F; 0]`` with ``dr = R J^v``, and the grid terms on the D columns (those of
     :func:`_node_gravity_tangent`) go to ``S = SG[:, :6]`` (times ``J_0``) and ``sigma = SG[:, 6:]``
     (local columns); the D rows ``Q[D_j] += sw (a_g . r) dh/dD_j`` to ``W_J`` (times ``J_0``; the
-    columns ``nlp .. nlp + 5`` of the section's sums ``H``) and to ``jac`` (local columns).
-    ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
+    columns ``oj .. oj + nphi - 1`` of the section's sums ``H``, :func:`_first_node_columns`) and to
+    ``jac`` (local columns). ``rate[j] = dh/dD_j`` (the section's, the same at every node)."""
     F0, F1, F2 = sw * h * grav[0], sw * h * grav[1], sw * h * grav[2]
     _add_point_wrench(g, F0, F1, F2, Ls)
-    for c in range(6 + nl):  # dr x F = -F x (R J^v), J^v = rows 3..5 of Phi (c < 6) or Lam
-        if c < 6:
+    for c in range(nphi + nl):  # dr x F = -F x (R J^v), J^v = rows 3..5 of Phi (c < nphi) or Lam
+        if c < nphi:
             d0, d1, d2 = _rotate(g, Phi[3, c], Phi[4, c], Phi[5, c])
+            cs = c
         else:
-            d0, d1, d2 = _rotate(g, Lam[3, c - 6], Lam[4, c - 6], Lam[5, c - 6])
-        SG[0, c] += d1 * F2 - d2 * F1
-        SG[1, c] += d2 * F0 - d0 * F2
-        SG[2, c] += d0 * F1 - d1 * F0
+            d0, d1, d2 = _rotate(g, Lam[3, c - nphi], Lam[4, c - nphi], Lam[5, c - nphi])
+            cs = 6 + c - nphi
+        SG[0, cs] += d1 * F2 - d2 * F1
+        SG[1, cs] += d2 * F0 - d0 * F2
+        SG[2, cs] += d0 * F1 - d1 * F0
         gd = sw * (grav[0] * d0 + grav[1] * d1 + grav[2] * d2)
         for col in range(n):
-            if c < 6:
-                H[col, nlp + c] += rate[col] * gd
+            if c < nphi:
+                H[col, oj + c] += rate[col] * gd
             else:
-                jac[col, _glob(c - 6, off, n)] -= rate[col] * gd
+                jac[col, _glob(c - nphi, off, n)] -= rate[col] * gd
     for col in range(n):
         sd = sw * rate[col]
         _add_point_wrench(g, sd * grav[0], sd * grav[1], sd * grav[2], SG[:, 6 + col])
@@ -708,6 +731,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     N = ip[IP_N + s]
     nl = n + 3 * m
     nlp = padded_width(nl)
+    nphi, oj, width = _first_node_columns(s, n, nl, nlp)
     nq = q.shape[0]
     xa0, xb0 = section_span(q, ip, fp, s)
     h = (xb0 - xa0) / N
@@ -754,16 +778,16 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
         _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, H,
                            U, BB, v)
         _tangent_transpose_derivative(row[TR_OM:TR_OM + 6], mu, Dm, v)
-        _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, U, PQ)
+        _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, nphi, oj, width, U, PQ)
         for lr in range(nl):
             g0, g1, g2, g3, g4, g5 = G[0, lr], G[1, lr], G[2, lr], G[3, lr], G[4, lr], G[5, lr]
-            for lc in range(nlp + VECTOR_WIDTH):
+            for lc in range(width):
                 H[lr, lc] += (g0 * U[0, lc] + g1 * U[1, lc] + g2 * U[2, lc] + g3 * U[3, lc] + g4 * U[4, lc]
                               + g5 * U[5, lc])
         _step_wrench_rows(steps[1, s0 + k], g, nl, wacc)
         if gravity:
-            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, nlp, off, Ls, SG,
-                                H, jac)
+            _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, nphi, oj, off, Ls,
+                                SG, H, jac)
     _add_block_pairs(BB, C_ZANNA * h * h, n, m, H)
     # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= W_J J_0 + W_L dLs_N;
     # then dLs_0 = dLs_N + S J_0 + sigma
@@ -776,18 +800,26 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     J0 = Jn[f0]
     for l in range(nl):
         rr = _glob(l, off, n)
-        for j in range(nq):
-            acc = 0.0
-            for c in range(6):
-                acc += H[l, nlp + c] * J0[c, j] + wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
-            jac[rr, j] -= acc
+        if nphi == 1:
+            h0 = H[l, oj]
+            for j in range(nq):
+                acc = h0 * J0[0, j]
+                for c in range(6):
+                    acc += wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
+                jac[rr, j] -= acc
+        else:
+            for j in range(nq):
+                acc = 0.0
+                for c in range(6):
+                    acc += H[l, nlp + c] * J0[c, j] + wacc[FW_L + c * NL_PAD + l] * dLs[c, j]
+                jac[rr, j] -= acc
     if gravity:
         S = SG[:, :6]
         sigma = SG[:, 6:]
         for r in range(6):
             for j in range(nq):
                 acc = 0.0
-                for c in range(6):
+                for c in range(nphi):
                     acc += S[r, c] * J0[c, j]
                 dLs[r, j] += acc
             for l in range(nl):
