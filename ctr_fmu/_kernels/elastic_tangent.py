@@ -346,8 +346,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
                 for j in range(n):
                     g[GM1 + j] += M1 * g[GDW + j]
                     g[GM2 + j] += M2 * g[GDW + j]
-                _backbone_rows(dKl, n + m, n, m, val, der, w * M1, g, GM1, lt0, nl)
-                _backbone_rows(dKl, n + 2 * m, n, m, val, der, w * M2, g, GM2, lt0, nl)
+                _bending_rows(dKl, n + m, n, m, val, der, w * M1, w * M2, g, lt0, nl)
             if variant_energy:  # K[D_j] += 1/2 dh/dD_j e + w de/dX dX_b/dD_j
                 for j in range(n):
                     dw = g[GDW + j]
@@ -393,6 +392,25 @@ def _backbone_rows(dKl, r0, n, m, vec, dvec, sv, g, gs, c0, nl):
             dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)] + e * g[unsigned(GRB + j)]
         for j in range(c0, nl):
             dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)]
+
+
+@njit(inline="always")
+def _bending_rows(dKl, r0, n, m, vec, dvec, s1, s2, g, c0, nl):
+    """:func:`_backbone_rows` of both bending moments in one pass, ``K[r0 + i] += s1 vec_i`` and
+    ``K[r0 + m + i] += s2 vec_i`` (the gradients of s1, s2 the rows of ``g`` at GM1, GM2), which share
+    the basis values, the D rates and the columns ``c0 .. nl - 1``."""
+    for i in range(m):
+        r = r0 + i
+        v = vec[i]
+        e1 = s1 * dvec[i]
+        e2 = s2 * dvec[i]
+        for j in range(n):
+            rb = g[unsigned(GRB + j)]
+            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(GM1 + j)] + e1 * rb
+            dKl[unsigned(r + m), unsigned(j)] += v * g[unsigned(GM2 + j)] + e2 * rb
+        for j in range(c0, nl):
+            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(GM1 + j)]
+            dKl[unsigned(r + m), unsigned(j)] += v * g[unsigned(GM2 + j)]
 
 
 @njit(inline="always")

@@ -461,9 +461,11 @@ def _tangent_transpose_derivative(om, mu, Dm, v):
 
 
 @njit(inline="always")
-def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v):
-    """``H += d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring), but for
-    its block-block entries, which go to the section's sums ``BB`` (:func:`_add_block_pairs`).
+def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v):
+    """``d^2 (Om . nu)/dq^2`` on a step's local columns, at fixed nu (module docstring), added to the
+    section's sums: its D rows on and above the diagonal to ``HD`` (the symmetric rest is placed once
+    per section, :func:`_add_symmetric_rows`) and its block-block entries to ``BB``
+    (:func:`_add_block_pairs`).
 
     With ``ua_l``/``ub_l`` the derivatives of the Gauss-point strains xa, xb (angular only),
     ``P_l = (ua_l + ub_l) . nu_w``, ``S_l = ub_l . ra - ua_l . rb`` (``ra = ad_xa^T nu``), ``c = sqrt3 h^2/12``:
@@ -524,9 +526,7 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v)
             for a in range(3):
                 val += 0.5 * h * (dda[a] * ca[j] * ca[l] + ddb[a] * cb[j] * cb[l]) * nu[a]
                 val += c * (ddb[a] * cb[j] * cb[l] * ra[a] - dda[a] * ca[j] * ca[l] * rb[a])
-            H[j, l] += val
-            if l != j:
-                H[l, j] += val
+            HD[j, l] += val
     # (D, block) entries: for the column (a, i) the entry is al va_i + be vb_i + ga phi_i'(Xa) +
     # de phi_i'(Xb), with four coefficients per D column and mode
     for j in range(n):
@@ -544,8 +544,20 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, H, U, BB, v)
                 l = n + a * m + i
                 val = (al * row[TR_VA + i] + be * row[TR_VA + TR_MMAX + i] + ga * drow[DR_DA + i]
                        + de * drow[DR_DA + TR_MMAX + i])
-                H[j, l] += val
-                H[l, j] += val
+                HD[j, l] += val
+
+
+@njit(inline="always")
+def _add_symmetric_rows(HD, n, nl, H):
+    """Add to ``H`` the D rows of the section's increment Hessians (:func:`_increment_hessian`), summed
+    in ``HD`` on and above the diagonal, and their mirror images: ``H[j, l] += HD[j, l]`` and, off the
+    diagonal, ``H[l, j] += HD[j, l]`` for the D columns ``j <= l < n`` and the block columns ``l >= n``."""
+    for j in range(n):
+        for l in range(j, nl):
+            x = HD[j, l]
+            H[j, l] += x
+            if l != j:
+                H[l, j] += x
 
 
 @njit(inline="always")
@@ -740,6 +752,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     H = Hl[0]
     U = Hl[1]
     BB = Hl[1, 8:8 + M_MAX, :3 * M_MAX]  # the block-block sums of the increment Hessians
+    HD = Hl[1, 8 + M_MAX:8 + M_MAX + MAX_TUBES]  # and the sums of their D rows
     Dm = Hl[2]
     PQ = Hl[2, 6:18, :3]
     rate = v[8]  # dh/dD_j of the section's grid
@@ -758,6 +771,9 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     for i in range(M_MAX):
         for c in range(3 * M_MAX):
             BB[i, c] = 0.0
+    for j in range(n):
+        for c in range(nl):
+            HD[j, c] = 0.0
     if gravity:
         _node_gravity_tangent(frames[f0 + N], Jn[f0 + N], grav, simpson_weight(N, N) * mu_line, h, fp, s, N, n,
                               Ls, dLs, dr, jac, v)
@@ -775,7 +791,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
                      + Tm[5, r] * m5)
             nu[3 + r] = Tm[0, r] * m3 + Tm[1, r] * m4 + Tm[2, r] * m5
         # the step's local Hessian d^2(Om . nu)/dq^2, then G^T V: the rest of its terms
-        _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, H,
+        _increment_hessian(fp, row, drec[s0 + k], nu, h, s, N, n, p, (k + GAUSS[0]) / N, (k + GAUSS[1]) / N, m, HD,
                            U, BB, v)
         _tangent_transpose_derivative(row[TR_OM:TR_OM + 6], mu, Dm, v)
         _step_wrench_columns(Tm, mu, g, Dm, G, Phi, Lam, SG, gravity, nlp, nphi, oj, width, U, PQ)
@@ -789,6 +805,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
             _node_gravity_split(g, Phi, Lam, grav, simpson_weight(k, N) * mu_line, h, rate, n, nl, nphi, oj, off, Ls,
                                 SG, H, jac)
     _add_block_pairs(BB, C_ZANNA * h * h, n, m, H)
+    _add_symmetric_rows(HD, n, nl, H)
     # the summed local terms and factors, once: jac[local] -= H, jac[rows] -= W_J J_0 + W_L dLs_N;
     # then dLs_0 = dLs_N + S J_0 + sigma
     for lr in range(nl):
