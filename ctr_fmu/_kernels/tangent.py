@@ -89,7 +89,7 @@ NL_PAD = vector_padded(NL_MAX)  # the workspaces' width for them
 # rows of the ``rows`` workspace
 RW_THETA, RW_LS, RW_MU, RW_DR, RW_DA = 0, 1, 7, 13, 16
 N_ROWS = RW_DA + MAX_TUBES  # the last MAX_TUBES rows: the angle bases' gradients of a section
-V_ROWS = 28  # rows of the small vector scratch ``v``
+V_ROWS = 30  # rows of the small vector scratch ``v``
 # the flat scratch ``wacc`` of the backward sweep: the transpose of a section's summed factor on dLs_N
 # (W_L, 6 rows NL_PAD apart)
 FW_L = 0
@@ -476,11 +476,13 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v
 
     where ``d2x`` is ``phi_i'(X) dX/dD e_a`` for (D, block) and ``xi''(X) dX dX`` for (D, D), the basis'
     derivatives and the strains' second derivatives read from the step's second record ``drow``
-    (``forward_kinematics`` with a ``rec``). For the block column (a, i), ``ua = va_i e_a`` and
-    ``ub = vb_i e_a`` (the basis' values at the Gauss points), so only the D columns' ``ua``/``ub``
-    are kept, in the rows 0..5 of ``U`` (an (8, NL_PAD) scratch; rows 6, 7: their P and S). The
-    block-block entries are the cross term alone, ``c (va_i vb_j - va_j vb_i) (e_a x e_b) . nu_w``, and
-    ``BB[i, k M + j]`` (M = M_MAX, k = 0..2) sums ``nu_k va_i vb_j`` over the section's steps.
+    (``forward_kinematics`` with a ``rec``). The last two terms share, per mode a, the coefficients
+    ``(h/2) nu_a - c rb_a`` of ``d2xa`` and ``(h/2) nu_a + c ra_a`` of ``d2xb``, formed once per step.
+    For the block column (a, i), ``ua = va_i e_a`` and ``ub = vb_i e_a`` (the basis' values at the Gauss
+    points), so only the D columns' ``ua``/``ub`` are kept, in the rows 0..5 of ``U`` (an (8, NL_PAD)
+    scratch; rows 6, 7: their P and S). The block-block entries are the cross term alone, ``c (va_i vb_j
+    - va_j vb_i) (e_a x e_b) . nu_w``, and ``BB[i, k M + j]`` (M = M_MAX, k = 0..2) sums ``nu_k va_i
+    vb_j`` over the section's steps.
     """
     xa = row[TR_XA:TR_XA + 6]
     xb = row[TR_XB:TR_XB + 6]
@@ -488,6 +490,7 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v
     c2 = 2.0 * C_ZANNA
     ra, rb, lead, dda, ddb = v[20], v[21], v[22], v[23], v[24]
     ca, cb, dh = v[25], v[26], v[27]
+    kg, kd = v[28], v[29]  # per mode a: the coefficients of phi'(X) (kg) and of dh (kd), at xa then xb
     ad_transpose(xa, nu, ra)
     ad_transpose(xb, nu, rb)
     ad_into(xa, xb, lead)
@@ -503,6 +506,15 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v
         dh[j] = length_rate(fp, s, j) / N
     n0, n1, n2 = nu[0], nu[1], nu[2]
     ra0, ra1, ra2, rb0, rb1, rb2 = ra[0], ra[1], ra[2], rb[0], rb[1], rb[2]
+    Sa = 0.0
+    Sb = 0.0
+    for a in range(3):
+        kg[a] = 0.5 * h * nu[a] - c * rb[a]
+        kg[3 + a] = 0.5 * h * nu[a] + c * ra[a]
+        kd[a] = 0.5 * nu[a] - c2 * h * rb[a]
+        kd[3 + a] = 0.5 * nu[a] + c2 * h * ra[a]
+        Sa += dda[a] * kg[a]
+        Sb += ddb[a] * kg[3 + a]
     for j in range(n):
         for a in range(3):
             U[a, j] = row[TR_DXA + a] * ca[j]
@@ -522,10 +534,7 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v
             x1 = U[2, j] * U[3, l] - U[0, j] * U[5, l] + U[2, l] * U[3, j] - U[0, l] * U[5, j]
             x2 = U[0, j] * U[4, l] - U[1, j] * U[3, l] + U[0, l] * U[4, j] - U[1, l] * U[3, j]
             val = (0.5 * (dh[j] * U[6, l] + dh[l] * U[6, j]) + c2 * (dh[j] * dh[l] * B + h * (dh[j] * U[7, l] + dh[l] * U[7, j]))
-                   + c * (x0 * nu[0] + x1 * nu[1] + x2 * nu[2]))
-            for a in range(3):
-                val += 0.5 * h * (dda[a] * ca[j] * ca[l] + ddb[a] * cb[j] * cb[l]) * nu[a]
-                val += c * (ddb[a] * cb[j] * cb[l] * ra[a] - dda[a] * ca[j] * ca[l] * rb[a])
+                   + c * (x0 * nu[0] + x1 * nu[1] + x2 * nu[2]) + Sa * ca[j] * ca[l] + Sb * cb[j] * cb[l])
             HD[j, l] += val
     # (D, block) entries: for the column (a, i) the entry is al va_i + be vb_i + ga phi_i'(Xa) +
     # de phi_i'(Xb), with four coefficients per D column and mode
@@ -536,10 +545,10 @@ def _increment_hessian(fp, row, drow, nu, h, s, N, n, p, fa, fb, m, HD, U, BB, v
             # (ua_j x e_a) . nu_w and (e_a x ub_j) . nu_w
             xa_nu = nu[b1] * U[b2, j] - nu[b2] * U[b1, j]
             xb_nu = U[3 + b1, j] * nu[b2] - U[3 + b2, j] * nu[b1]
-            al = 0.5 * dh[j] * nu[a] - c2 * h * dh[j] * rb[a] + c * xb_nu
-            be = 0.5 * dh[j] * nu[a] + c2 * h * dh[j] * ra[a] + c * xa_nu
-            ga = ca[j] * (0.5 * h * nu[a] - c * rb[a])
-            de = cb[j] * (0.5 * h * nu[a] + c * ra[a])
+            al = dh[j] * kd[a] + c * xb_nu
+            be = dh[j] * kd[3 + a] + c * xa_nu
+            ga = ca[j] * kg[a]
+            de = cb[j] * kg[3 + a]
             for i in range(m):
                 l = n + a * m + i
                 val = (al * row[TR_VA + i] + be * row[TR_VA + TR_MMAX + i] + ga * drow[DR_DA + i]
