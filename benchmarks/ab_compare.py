@@ -56,22 +56,27 @@ def export_package(revision: str, folder: Path, name: str = BASE_NAME) -> Path:
     return target
 
 
-def _placed_copy(x, rng):
-    """A copy of ``x``; with a generator ``rng``, at a random offset (a multiple of 8 bytes, up to
-    504) in a buffer of its own, which the returned view keeps alive."""
+def _placed_copy(x, place=None):
+    """A copy of ``x`` in a buffer of its own, which the returned view keeps alive: on a cache line
+    (``place`` None, as the kernels' own buffers are: ctr_fmu/_kernels/buffers.py), ``place`` bytes
+    past one (an int, a multiple of 8 below 64), or with a generator ``place`` at a random offset (a
+    multiple of 8 bytes, up to 504)."""
     import numpy as np
 
-    if rng is None:
-        return x.copy()
-    k = int(rng.integers(0, 64))
-    buffer = np.zeros(x.size + 64, dtype=x.dtype)
-    y = buffer[k:k + x.size].reshape(x.shape)
+    from ctr_fmu._kernels.buffers import aligned_zeros
+
+    if place is None or isinstance(place, int):
+        skip = 0 if place is None else place // x.itemsize
+        y = aligned_zeros(x.size + skip, x.dtype)[skip:].reshape(x.shape)
+    else:
+        k = int(place.integers(0, 64))
+        y = np.zeros(x.size + 64, dtype=x.dtype)[k:k + x.size].reshape(x.shape)
     y[...] = x
     return y
 
 
-def _work(pkg, kind: str, order: int, rng=None):
-    """A zero-argument callable doing ``kind`` with the package ``pkg`` (module docstring); ``rng``
+def _work(pkg, kind: str, order: int, place=None):
+    """A zero-argument callable doing ``kind`` with the package ``pkg`` (module docstring); ``place``
     places the kernels' arrays (:func:`_placed_copy`)."""
     from importlib import import_module
 
@@ -86,7 +91,7 @@ def _work(pkg, kind: str, order: int, rng=None):
     start = pkg.forward(robot, START_Q_B, START_FORCE_N, frame="spatial")
     q = start.q
     a = model.arrays
-    R, frames, traj, ws = (_placed_copy(b, rng) for b in model.buffers)
+    R, frames, traj, ws = (_placed_copy(b, place) for b in model.buffers)
     F = START_FORCE_N.copy()
     if kind == "residual":
         evaluate = sub("_kernels.residual").evaluate
@@ -96,8 +101,8 @@ def _work(pkg, kind: str, order: int, rng=None):
         return lambda: pkg.forward(robot, moved, F, frame="spatial", guess=start)
     if kind == "jacobian":
         kernel = sub("_kernels.tangent").residual_jacobian
-        jws = tuple(_placed_copy(w, rng) for w in model._jac_ws)
-        jac = _placed_copy(model._jac, rng)
+        jws = tuple(_placed_copy(w, place) for w in model._jac_ws)
+        jac = _placed_copy(model._jac, place)
         return lambda: kernel(q, F, True, model.gravity, True, a.ip, a.fp, frames, traj, jac, *jws)
     path = sub("validation.realtime").tracker_trajectory(robot, 100)  # each build's own robot and states
     est = sub("estimation")

@@ -55,4 +55,16 @@ def test_a_placed_copy_holds_the_values_in_memory_of_its_own():
         assert np.array_equal(y, x) and y.shape == x.shape and y.flags.c_contiguous
         assert not np.shares_memory(y, x)
     assert len({y.ctypes.data % 512 for y in copies}) > 1  # the offsets differ
-    assert np.array_equal(ab._placed_copy(x, None), x)
+    for place in (None, 0, 8, 16, 48):
+        y = ab._placed_copy(x, place)
+        assert np.array_equal(y, x) and y.flags.c_contiguous and not np.shares_memory(y, x)
+        assert y.ctypes.data % 64 == (place or 0)
+
+
+def test_the_alignment_benchmark_times_every_placement_against_the_aligned_one():
+    spec = importlib.util.spec_from_file_location("buffer_alignment", REPO / "benchmarks" / "buffer_alignment.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    out = module.measure("residual", 1, rounds=2, calls=3)
+    assert set(out) == set(module.PLACEMENTS)
+    assert out[0][1] == 1.0 and all(t > 0.0 and r > 0.0 for t, r in out.values())
