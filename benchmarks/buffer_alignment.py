@@ -66,7 +66,7 @@ def main(argv=None) -> int:
     print(f"basis order {args.order}, {args.rounds} rounds of {args.calls} calls per placement")
     for kind in ("residual", "jacobian"):
         for p, (t, ratio) in measure(kind, args.order, args.rounds, args.calls).items():
-            where = "random offsets" if p == "random" else f"{p:2d} bytes past a line"
+            where = {0: "on a cache line", "random": "random offsets"}.get(p, f"{p} bytes past a line")
             print(f"  {kind:9s} {where:22s} {1e6 * t:8.1f} us   {ratio:.3f} of the aligned time")
     return 0
 

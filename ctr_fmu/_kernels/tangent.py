@@ -30,7 +30,9 @@ own steps on its local columns) and ``d Lambda^s_k = d Lambda^s_N + S_k J_0 + si
 loads inside the section), so that a step's ``(T_k G_k)^T d mu_k`` and ``G_k^T (d(T^T mu_k)/dOm) G_k``
 are ``G_k^T`` times one 6-row factor on the local columns and ``J_0`` together, plus a factor (nl x 6)
 on ``d Lambda^s_N``: the factors on ``J_0`` and ``d Lambda^s_N`` are summed over the section's steps
-and applied to the nq columns once per section (:func:`_section_wrench_tangents`). The second
+and applied to the nq columns once per section (:func:`_section_wrench_tangents`); in the first
+exterior section, whose ``J_0`` is the orifice frame's roll row, both sweeps carry one column of
+``Phi_k`` and of the factor on ``J_0`` instead of six (:func:`_first_node_columns`). The second
 derivative of the Zanna-Magnus increment ``Om = (h/2)(xa + xb) + (sqrt3 h^2/12) ad_xa xb`` (h and the
 Gauss points move with D) is local to the step: its (D, D), (D, block) and (block, block) entries are written out in
 :func:`_increment_hessian`. Every formula is the derivative of the discrete model, exact to
