@@ -36,8 +36,10 @@ once instead of twice. Nothing is reordered, no operation is assumed finite and 
 approximated, so every result stays exact to round-off; its last bits depend on where LLVM fuses,
 which is the same for a given numba and CPU feature set (a CPU without FMA rounds twice). The
 kernels' inner loops run as many multiplies as adds, and a machine that executes both in one
-instruction ran the residual 5 % and the analytic Jacobian 2-6 % faster (docs/benchmarks.md,
-session 18).
+instruction ran the residual 4-6 % and the analytic Jacobian 6-7 % faster (docs/benchmarks.md,
+session 18). Every kernel has the flag, so a kernel compiles to the same code whichever caller
+reaches it first (with the flag on some kernels only, their shared callees' bits depended on that:
+session 9).
 """
 
 import hashlib
