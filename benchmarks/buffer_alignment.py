@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,20 +30,11 @@ def _ab_compare():
     return module
 
 
-def _median_time(fn, calls: int) -> float:
-    fn()
-    times = []
-    for _ in range(calls):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
-
-
 def measure(kind: str, order: int, rounds: int, calls: int, seed: int = 0) -> dict:
     """``{placement: (median time s, median ratio to placement 0)}`` for the kernel ``kind``
     ("residual" or "jacobian")."""
     import ctr_fmu
+    from ctr_fmu.validation.bench import median_time
 
     ab = _ab_compare()
     rng = np.random.default_rng(seed)
@@ -52,7 +42,7 @@ def measure(kind: str, order: int, rounds: int, calls: int, seed: int = 0) -> di
     for _ in range(rounds):
         for p in PLACEMENTS:
             work = ab._work(ctr_fmu, kind, order, rng if p == "random" else p)
-            times[p].append(_median_time(work, calls))
+            times[p].append(median_time(work, calls))
     aligned = np.array(times[0])
     return {p: (float(np.median(t)), float(np.median(np.array(t) / aligned))) for p, t in times.items()}
 
