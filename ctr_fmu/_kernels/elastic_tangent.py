@@ -341,7 +341,7 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
             # moments on the inner tubes' blocks and angles
             for j in range(n):
                 g[GM0 + j] += M0 * g[GDW + j]
-            _backbone_rows(dKl, n, n, m, val, der, w * M0, g, GM0, nl, nl)
+            _torsion_rows(dKl, n, n, m, val, der, w * M0, g)
             if width == 3:
                 for j in range(n):
                     g[GM1 + j] += M1 * g[GDW + j]
@@ -380,25 +380,23 @@ def _section_tangent(q, ip, fp, s, variant_energy, dK, work, work2, dA, g, dKl, 
 
 
 @njit(inline="always")
-def _backbone_rows(dKl, r0, n, m, vec, dvec, sv, g, gs, c0, nl):
-    """Derivative of ``K[r0 + i] += sv vec_i(X_b)`` off the Gauss sums: ``dKl[r0 + i] += vec_i d(sv) +
-    sv vec_i' dX_b/dD`` on the D columns and on the columns ``c0 .. nl - 1`` (``d(sv)`` the row of ``g``
-    at ``gs``)."""
+def _torsion_rows(dKl, r0, n, m, vec, dvec, sv, g):
+    """Derivative of the backbone's torsion rows ``K[r0 + i] += sv vec_i(X_b)`` off the Gauss sums:
+    ``dKl[r0 + i] += vec_i d(sv) + sv vec_i' dX_b/dD`` on the D columns, its only columns there
+    (``d(sv)`` the row of ``g`` at GM0)."""
     for i in range(m):
         r = r0 + i
         v = vec[i]
         e = sv * dvec[i]
         for j in range(n):
-            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)] + e * g[unsigned(GRB + j)]
-        for j in range(c0, nl):
-            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(gs + j)]
+            dKl[unsigned(r), unsigned(j)] += v * g[unsigned(GM0 + j)] + e * g[unsigned(GRB + j)]
 
 
 @njit(inline="always")
 def _bending_rows(dKl, r0, n, m, vec, dvec, s1, s2, g, c0, nl):
-    """:func:`_backbone_rows` of both bending moments in one pass, ``K[r0 + i] += s1 vec_i`` and
-    ``K[r0 + m + i] += s2 vec_i`` (the gradients of s1, s2 the rows of ``g`` at GM1, GM2), which share
-    the basis values, the D rates and the columns ``c0 .. nl - 1``."""
+    """The same for both bending moments in one pass, ``K[r0 + i] += s1 vec_i`` and ``K[r0 + m + i] +=
+    s2 vec_i`` (the gradients of s1, s2 the rows of ``g`` at GM1, GM2), on the D columns and on the
+    inner tubes' columns ``c0 .. nl - 1``: the two rows share the basis values and the D rates."""
     for i in range(m):
         r = r0 + i
         v = vec[i]

@@ -828,7 +828,7 @@ def _section_wrench_tangents(q, ip, fp, s, traj, drec, s0, frames, f0, Jn, steps
     J0 = Jn[f0]
     for l in range(nl):
         rr = _glob(l, off, n)
-        if nphi == 1:
+        if nphi == 1:  # J_0's roll row alone; each branch keeps constant inner bounds (vector loops over j)
             h0 = H[l, oj]
             for j in range(nq):
                 acc = h0 * J0[0, j]
